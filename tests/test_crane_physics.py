@@ -218,3 +218,42 @@ def test_slack_rope_gives_zero_tension_and_a_flag():
     g = PAPER.gravity
     assert acc[9] == pytest.approx(g * (1 + PAPER.payload_mass / PAPER.boom_head_mass),
                                    rel=1e-9)
+
+
+# --- modes --------------------------------------------------------------------------------
+
+def linearisation(c, x0, u):
+    """Central-difference Jacobian of rhs at (x0, u)."""
+    n = len(x0)
+    A = np.empty((n, n))
+    for k in range(n):
+        h = 1e-6 * max(1.0, abs(x0[k]))
+        xp, xm = list(x0), list(x0)
+        xp[k] += h; xm[k] -= h
+        A[:, k] = (np.array(evaluate(xp, u, c)[0]) - np.array(evaluate(xm, u, c)[0])) / (2 * h)
+    return A
+
+
+@pytest.mark.parametrize("m_q", [10e3, 50e3])
+def test_lateral_modes_are_the_two_mass_eigenproblem(m_q):
+    """Out of the luffing plane, boom head (ky) and payload pendulum (T/L) form a two-mass
+    chain: the linearised model's lateral frequencies are its eigenvalues."""
+    p = UNDAMPED.replace(payload_mass=m_q)
+    c = derive(p)
+    x0 = static_equilibrium(p)
+    A = linearisation(c, x0, held_inputs(p)(0.0))
+    lat = [1, 5]                                         # uy, theta_y
+    sub = A[np.ix_([6 + i for i in lat], lat)]           # accelerations wrt positions
+    w_model = np.sort(np.sqrt(-np.linalg.eigvals(sub).real))
+    L = p.rope_length_start + x0[3]
+    k_p = m_q * p.gravity / L
+    K = np.array([[p.boom_stiffness_y + k_p, -k_p], [-k_p, k_p]])
+    Mi = np.diag([1 / p.boom_head_mass, 1 / m_q])
+    w_2mass = np.sort(np.sqrt(np.linalg.eigvals(Mi @ K).real))
+    assert w_model == pytest.approx(w_2mass, rel=1e-6)
+    # the coupling really shifts them from the uncoupled sqrt(k/m) and sqrt(g/L)
+    w_unc = np.sort([math.sqrt(p.boom_stiffness_y / p.boom_head_mass), math.sqrt(p.gravity / L)])
+    assert np.max(np.abs(w_2mass / w_unc - 1)) > 1e-3          # 0.5 % at 10 t, 2.5 % at 50 t
+    # and the lateral block decouples from the in-plane coordinates at this equilibrium
+    inplane = [0, 2, 3, 4]
+    assert np.max(np.abs(A[np.ix_([6 + i for i in lat], inplane)])) < 1e-6
