@@ -11,13 +11,13 @@ from .parameters import CraneParameters, ParameterError, PAPER, PRESETS, paramet
 from .model import (Constants, derive, rhs, evaluate, outputs, energy, Outputs,
                     state_problem, STATE_NAMES, INPUT_NAMES, SWING_LIMIT)
 from .equilibrium import static_equilibrium
-from .drives import SmoothRate, QuadraticSegment, Held, drive_inputs
+from .drives import SmoothRate, PiecewiseLinearRate, QuadraticSegment, Held, drive_inputs
 from .integrate import FixedStepRK4, simulate_fixed, simulate_reference
 
 __all__ = [
     "CraneParameters", "ParameterError", "PAPER", "PRESETS", "parameter_info",
     "Constants", "derive", "rhs", "evaluate", "outputs", "energy", "Outputs",
     "state_problem", "STATE_NAMES", "INPUT_NAMES", "SWING_LIMIT", "static_equilibrium",
-    "SmoothRate", "QuadraticSegment", "Held", "drive_inputs",
+    "SmoothRate", "PiecewiseLinearRate", "QuadraticSegment", "Held", "drive_inputs",
     "FixedStepRK4", "simulate_fixed", "simulate_reference",
 ]

@@ -7,6 +7,9 @@ A drive profile is any callable ``profile(t) -> (q, dq, ddq)``. Two kinds are pr
   acceleration starts and ends at zero and the rate changes by ``dv`` over ``T``. The paper's
   slew signals (trapezoidal rate, sinusoidal acceleration) are two such ramps. Position, rate
   and acceleration are exact closed forms, so the reference solution sees no interpolation.
+* :class:`PiecewiseLinearRate` -- a rate interpolated linearly between knots (a profile read
+  from a table), held before the first and after the last knot; the position is its exact
+  integral.
 * :class:`QuadraticSegment` -- constant acceleration from a start state: what a fixed-step
   co-simulation drive applies inside one communication step when it ramps the rate linearly
   from the previous command to the new one.
@@ -17,10 +20,12 @@ A drive profile is any callable ``profile(t) -> (q, dq, ddq)``. Two kinds are pr
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Callable, Iterable, Sequence
 
-__all__ = ["SmoothRate", "QuadraticSegment", "Held", "drive_inputs", "Profile"]
+__all__ = ["SmoothRate", "PiecewiseLinearRate", "QuadraticSegment", "Held", "drive_inputs",
+           "Profile"]
 
 Profile = Callable[[float], tuple]
 
@@ -66,6 +71,40 @@ class SmoothRate:
     def breakpoints(self) -> list[float]:
         """Times where the profile's jerk jumps (ramp starts and ends)."""
         return sorted({ts for ts, _, _ in self.ramps} | {ts + T for ts, T, _ in self.ramps})
+
+
+class PiecewiseLinearRate:
+    """Rate linear between knots ``(times[i], rates[i])``, constant outside them; position
+    ``q0`` at ``times[0]`` (and extrapolated backwards at the first rate before it)."""
+
+    def __init__(self, times: Sequence[float], rates: Sequence[float], q0: float = 0.0):
+        t = [float(v) for v in times]
+        r = [float(v) for v in rates]
+        if len(t) != len(r) or not t:
+            raise ValueError("times and rates must be non-empty and of equal length")
+        if any(not math.isfinite(v) for v in t + r):
+            raise ValueError("times and rates must be finite")
+        if any(b <= a for a, b in zip(t, t[1:])):
+            raise ValueError("times must increase strictly")
+        self.t, self.r = t, r
+        q = [float(q0)]
+        for i in range(len(t) - 1):
+            q.append(q[-1] + 0.5 * (r[i] + r[i + 1]) * (t[i + 1] - t[i]))
+        self.q = q
+
+    def __call__(self, t: float) -> tuple[float, float, float]:
+        ts, rs, qs = self.t, self.r, self.q
+        if t <= ts[0]:
+            return qs[0] + rs[0] * (t - ts[0]), rs[0], 0.0
+        if t >= ts[-1]:
+            return qs[-1] + rs[-1] * (t - ts[-1]), rs[-1], 0.0
+        i = bisect.bisect_right(ts, t) - 1
+        s = t - ts[i]
+        a = (rs[i + 1] - rs[i]) / (ts[i + 1] - ts[i])
+        return qs[i] + (rs[i] + 0.5 * a * s) * s, rs[i] + a * s, a
+
+    def breakpoints(self) -> list[float]:
+        return list(self.t)
 
 
 class QuadraticSegment:

@@ -24,9 +24,9 @@ def test_every_field_is_documented_and_the_fmu_names_are_the_contract():
         assert i.low is not None and i.high is not None and i.low < i.high, i.name
         default = getattr(WindParameters(), i.name)
         assert i.low <= default <= i.high, i.name
-    assert {i.fmu_name for i in infos if i.fmu_name} == FMU_CONTRACT
-    assert {i.name for i in infos if i.fmu_name is None} == {
-        "min_height", "probe_correlation", "grid_step"}
+    # the contract names plus three settings the FMU exposes beyond the contract
+    assert {i.fmu_name for i in infos} == FMU_CONTRACT | {
+        "height.min", "turbulence.probe_correlation", "turbulence.grid_step"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         WindParameters().mean_speed = 1.0
 
@@ -70,9 +70,9 @@ def test_validate_lists_every_problem_with_name_and_value():
     (dict(seed=1.5), "seed = 1.5 must be an integer"),
     (dict(seed=True), "seed = True must be an integer, not a bool"),
     (dict(seed=2**31), "seed = 2147483648 1 is outside"),
-    (dict(min_height=0.0), "min_height = 0.0 m is outside the valid range (0, 100]"),
-    (dict(probe_correlation=1.5), "probe_correlation = 1.5 1 is outside"),
-    (dict(grid_step=0.0), "grid_step = 0.0 s is outside"),
+    (dict(min_height=0.0), "min_height (height.min) = 0.0 m is outside the valid range (0, 100]"),
+    (dict(probe_correlation=1.5), "probe_correlation (turbulence.probe_correlation) = 1.5 1 is outside"),
+    (dict(grid_step=0.0), "grid_step (turbulence.grid_step) = 0.0 s is outside"),
     (dict(turbulence_intensity=float("nan")), "turbulence_intensity "
      "(turbulence.intensity) = nan is not a finite number"),
 ])

@@ -129,12 +129,12 @@ class WindParameters:
              "0 = a step at t_on",
         source="paper Sect. 4.3: a step (wind 'applied at 100 s')")
     min_height: float = _p(
-        1.0, fmu=None, unit="m", low=0.0, high=100.0, low_open=True,
+        1.0, fmu="height.min", unit="m", low=0.0, high=100.0, low_open=True,
         desc="probe heights below this are raised to it (T_v = 10.5 z / v_mean "
              "needs z > 0; a payload resting on the ground has z ~ 0)",
         source="assumed: 1 m, about the half-height of a 10 t payload")
     probe_correlation: float = _p(
-        1.0, fmu=None, unit="1", low=0.0, high=1.0,
+        1.0, fmu="turbulence.probe_correlation", unit="1", low=0.0, high=1.0,
         desc="correlation rho of the standardised white noises driving the head "
              "and payload OU processes (1 = one common noise)",
         source="assumed: Davenport coherence exp(-C f dz / U), C ~ 10, dz = 60 m, "
@@ -142,7 +142,7 @@ class WindParameters:
                "1/(2 pi T_v); common noise gives a probe correlation "
                "2 sqrt(T1 T2)/(T1 + T2) = 0.95 in the paper case")
     grid_step: float = _p(
-        0.05, fmu=None, unit="s", low=1.0e-3, high=1.0,
+        0.05, fmu="turbulence.grid_step", unit="s", low=1.0e-3, high=1.0,
         desc="internal grid on which the OU is propagated exactly; linear "
              "interpolation between grid points",
         source="assumed: 0.05 s << T_v (~140 s at 125 m and 9.35 m/s), 10 Hz "

@@ -1,0 +1,207 @@
+"""Build and check the project's FMUs: ``python build_fmus.py [--out build]``.
+
+For each FMU (``Crane.fmu`` from ``crane_fmu/``, ``Wind.fmu`` from ``wind_fmu/``):
+
+1. stage the packages it bundles (its own package and ``crane_cosim_fmi``, without caches)
+   and build it with pythonfmu (FMI 2.0 Co-Simulation; pythonfmu's linux64 and win64
+   binaries; numpy and scipy come from the host's Python environment);
+2. patch ``modelDescription.xml`` from the FMU's variable table: SI ``unit`` and
+   ``displayUnit`` on every Real, ``<UnitDefinitions>`` for every unit used,
+   ``<InitialUnknowns>`` for the calculated outputs, a default experiment, and the honest
+   capability flags (FMU state get/set and serialization on; no input interpolation);
+3. check it: ``fmpy.validation.validate_fmu`` must report nothing, and a fresh process must
+   load it, initialise it and take a step.
+
+Run it as its own process: pythonfmu imports the slave module into the building process,
+and an FMU loaded later in that process would run that copy, not the bundled one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+import zipfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+
+#: name -> (slave script, bundled packages, table module)
+FMUS = {
+    "Crane": ("crane_fmu/crane_slave.py", ["crane_fmu", "crane_cosim_fmi"], "crane_fmu.interface"),
+    "Wind": ("wind_fmu/wind_slave.py", ["wind_fmu", "crane_cosim_fmi"], "wind_fmu.interface"),
+}
+
+_ORDER = ["ModelExchange", "CoSimulation", "UnitDefinitions", "TypeDefinitions",
+          "LogCategories", "DefaultExperiment", "VendorAnnotations", "ModelVariables",
+          "ModelStructure"]
+
+
+def _num(x) -> str:
+    return repr(float(x))
+
+
+def patch_model_description(xml_bytes: bytes, table, units) -> bytes:
+    """The modelDescription.xml of a pythonfmu build completed from the variable table."""
+    root = ET.fromstring(xml_bytes)
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    names = [sv.get("name") for sv in svs]
+    if names != [v.name for v in table]:
+        raise RuntimeError(f"registered variables differ from the table: {names}")
+    used = set()
+    for sv, var in zip(svs, table):
+        if sv.get("description") != var.description:
+            raise RuntimeError(f"{var.name}: description lost in the build")
+        if var.initial is not None:
+            sv.set("initial", var.initial)
+        elem = sv.find(var.type)
+        if var.initial == "calculated":
+            elem.attrib.pop("start", None)
+        if var.type == "Real":
+            if var.unit not in units:
+                raise RuntimeError(f"{var.name}: unit {var.unit!r} has no definition")
+            elem.set("unit", var.unit)
+            used.add(var.unit)
+            if var.display:
+                if var.display not in [d[0] for d in units[var.unit][1]]:
+                    raise RuntimeError(f"{var.name}: no display unit {var.display!r} "
+                                       f"defined for {var.unit!r}")
+                elem.set("displayUnit", var.display)
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    ud = ET.SubElement(root, "UnitDefinitions")
+    for name in sorted(used):
+        exps, displays = units[name]
+        u = ET.SubElement(ud, "Unit", name=name)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in exps.items()})
+        for dname, factor, offset in displays:
+            d = ET.SubElement(u, "DisplayUnit", name=dname, factor=_num(factor))
+            if offset:
+                d.set("offset", _num(offset))
+    cs = root.find("CoSimulation")
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    cs.set("canInterpolateInputs", "false")
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+    ms = root.find("ModelStructure")
+    for child in list(ms):
+        ms.remove(child)
+    outs = ET.SubElement(ms, "Outputs")
+    iu = ET.SubElement(ms, "InitialUnknowns")
+    for idx, var in enumerate(table, start=1):
+        if var.causality == "output":
+            ET.SubElement(outs, "Unknown", index=str(idx))
+            if var.initial == "calculated":
+                ET.SubElement(iu, "Unknown", index=str(idx))
+    if root.find("DefaultExperiment") is None:
+        raise RuntimeError("the slave class declares no default experiment")
+    children = sorted(root, key=lambda e: _ORDER.index(e.tag))
+    for c in list(root):
+        root.remove(c)
+    root.extend(children)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _rewrite_member(zip_path: Path, member: str, data: bytes) -> None:
+    tmp = zip_path.with_suffix(".tmp")
+    with zipfile.ZipFile(zip_path) as zin, \
+            zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            zout.writestr(item.filename, data if item.filename == member else
+                          zin.read(item.filename))
+    tmp.replace(zip_path)
+
+
+def build_fmu(name: str, out: Path) -> Path:
+    """Build, patch and validate one FMU; returns its path."""
+    import importlib
+
+    from pythonfmu import FmuBuilder
+
+    from crane_cosim_fmi.table import UNITS
+
+    script, packages, table_module = FMUS[name]
+    table = importlib.import_module(table_module).VARIABLES
+    with tempfile.TemporaryDirectory() as stage:
+        stage = Path(stage)
+        bundled = []
+        for pkg in packages:
+            dst = stage / pkg
+            shutil.copytree(ROOT / pkg, dst,
+                            ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            bundled.append(dst)
+        shutil.copy(ROOT / script, stage / Path(script).name)
+        fmu = Path(FmuBuilder.build_FMU(stage / Path(script).name, dest=stage / "out",
+                                        project_files=bundled, canGetAndSetFMUstate=True,
+                                        canSerializeFMUstate=True))
+        with zipfile.ZipFile(fmu) as z:
+            md = z.read("modelDescription.xml")
+        _rewrite_member(fmu, "modelDescription.xml", patch_model_description(md, table, UNITS))
+        out.mkdir(parents=True, exist_ok=True)
+        target = out / f"{name}.fmu"
+        shutil.copy(fmu, target)
+    return target
+
+
+_SMOKE = textwrap.dedent("""
+    import sys
+    from fmpy import read_model_description, extract
+    from fmpy.fmi2 import FMU2Slave
+    path = sys.argv[1]
+    md = read_model_description(path)
+    d = extract(path)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="smoke")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode(); s.exitInitializationMode()
+    s.doStep(0.0, 0.01)
+    outs = [v.valueReference for v in md.modelVariables
+            if v.causality == "output" and v.type == "Real"]
+    vals = s.getReal(outs)
+    s.terminate(); s.freeInstance()
+    assert all(v == v for v in vals), vals
+    print(len(vals), "outputs ok")
+""")
+
+
+def check_fmu(path: Path) -> None:
+    """Validate with fmpy and take one step in a fresh process; raise on any problem."""
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(path))
+    if problems:
+        raise RuntimeError(f"{path.name} does not validate:\n  " + "\n  ".join(problems))
+    r = subprocess.run([sys.executable, "-c", _SMOKE, str(path)], capture_output=True,
+                       text=True, timeout=120)
+    if r.returncode != 0:
+        raise RuntimeError(f"{path.name} failed its smoke run:\n{r.stdout}\n{r.stderr}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "build", help="output folder")
+    ap.add_argument("--no-check", action="store_true", help="skip validation and smoke runs")
+    ap.add_argument("names", nargs="*", default=list(FMUS), help=f"FMUs to build {list(FMUS)}")
+    args = ap.parse_args(argv)
+    unknown = [n for n in args.names if n not in FMUS]
+    if unknown:
+        ap.error(f"unknown FMU(s) {unknown}; valid: {list(FMUS)}")
+    for name in args.names:
+        t0 = time.perf_counter()
+        path = build_fmu(name, args.out)
+        if not args.no_check:
+            check_fmu(path)
+        print(f"{path} built{'' if args.no_check else ' and checked'} "
+              f"in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""Helpers for the pythonfmu slave classes of the project's FMUs.
+
+A slave keeps every variable's value in one list ``self._v`` indexed by value reference
+(= row of its table). pythonfmu's C wrapper calls ``get_real(vrs)`` / ``set_real(vrs,
+values)`` with lists; the accessors here index the list directly (pythonfmu's default goes
+through a getter closure per variable).
+
+pythonfmu turns any exception escaping a callback into fmi2Fatal and corrupts the host's
+memory, so every callback body of our slaves runs under :func:`guarded`, which logs the
+traceback at error level and returns the callback's failure value instead.
+"""
+
+from __future__ import annotations
+
+import json
+import traceback
+
+from pythonfmu import Boolean, Integer, Real
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+
+__all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
+           "get_booleans", "set_booleans", "log", "guarded", "pack_state", "unpack_state", "unpack_state_or_none",
+           "Fmi2Status"]
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+def register_table(slave, table) -> None:
+    """Register every row of ``table`` (a sequence of :class:`~.table.Var`) on ``slave``,
+    whose ``_v`` list must already hold the start values."""
+    for i, var in enumerate(table):
+        cls = _TYPES[var.type]
+        kw = dict(causality=Fmi2Causality[var.causality],
+                  variability=Fmi2Variability[var.variability],
+                  description=var.description,
+                  getter=(lambda i=i: slave._v[i]))
+        if var.initial is not None:
+            kw["initial"] = Fmi2Initial[var.initial]
+        if var.causality != "output":
+            kw["setter"] = lambda value, i=i: slave._v.__setitem__(i, value)
+        slave.register_variable(cls(var.name, **kw))
+
+
+def get_values(self, vrs):
+    v = self._v
+    return [v[i] for i in vrs]
+
+
+def set_values(self, vrs, values):
+    v = self._v
+    for i, x in zip(vrs, values):
+        v[i] = x
+
+
+def get_integers(self, vrs):
+    v = self._v
+    return [int(v[i]) for i in vrs]
+
+
+def set_integers(self, vrs, values):
+    v = self._v
+    for i, x in zip(vrs, values):
+        v[i] = int(x)
+
+
+def get_booleans(self, vrs):
+    v = self._v
+    return [bool(v[i]) for i in vrs]
+
+
+def set_booleans(self, vrs, values):
+    v = self._v
+    for i, x in zip(vrs, values):
+        v[i] = bool(x)
+
+
+def log(slave, msg: str, status=Fmi2Status.error) -> None:
+    """Log ``msg``; the FMI logger treats a message as a printf format, so ``%`` is escaped."""
+    slave.log(msg.replace("%", "%%"), status)
+
+
+def guarded(slave, what: str, fn, *args, failure=False):
+    """Call ``fn(*args)``; on any exception log it with its traceback and return
+    ``failure``."""
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001 - nothing may escape a pythonfmu callback
+        try:
+            log(slave, f"{what} failed: {exc!r}\n{traceback.format_exc()}")
+        except Exception:  # noqa: BLE001
+            pass
+        return failure
+
+
+def pack_state(magic: str, state) -> bytes:
+    """Bytes of a state made of (nested) tuples/lists of floats, ints, bools, strings and
+    None. JSON writes floats with ``repr``, so they round-trip bit for bit (NaN and
+    infinities included)."""
+    return (magic + "\n" + json.dumps(state, allow_nan=True, separators=(",", ":"))).encode()
+
+
+def unpack_state(magic: str, data: bytes):
+    """The state packed by :func:`pack_state`, lists in place of tuples."""
+    head, _, body = bytes(data).partition(b"\n")
+    if head.decode() != magic:
+        raise ValueError(f"not a {magic} FMU state (header {head[:32]!r})")
+    return json.loads(body)
+
+
+def unpack_state_or_none(magic: str, data: bytes):
+    """:func:`unpack_state`, or None for bytes that are not such a state (called on the
+    class by the C wrapper, where an exception would be fatal); restoring None is then
+    refused with a logged error."""
+    try:
+        return unpack_state(magic, data)
+    except Exception:  # noqa: BLE001
+        return None

@@ -1,0 +1,61 @@
+"""Variable tables and units of the project's FMUs (plain data, no FMI import)."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+__all__ = ["Var", "UNITS", "parameter", "input_", "output"]
+
+
+class Var(NamedTuple):
+    """One FMU variable. The value reference is the row's index in its table."""
+
+    name: str           # structured name, e.g. "boom.head.stiffness.z"
+    type: str           # "Real", "Integer" or "Boolean"
+    causality: str      # "parameter", "input" or "output"
+    variability: str    # "fixed", "tunable", "continuous" or "discrete"
+    start: Any          # start value (None for calculated outputs)
+    unit: str | None    # SI unit symbol of a Real (a key of UNITS)
+    display: str | None # display unit for humans ("deg", "t", "kN") or None
+    description: str
+
+    @property
+    def initial(self) -> str | None:
+        """FMI 2.0 ``initial``: parameters exact, inputs none, outputs calculated."""
+        return {"parameter": "exact", "output": "calculated"}.get(self.causality)
+
+
+def parameter(name, start, unit, description, type="Real", display=None, variability="fixed"):
+    if type != "Real":
+        unit = display = None
+    return Var(name, type, "parameter", variability, start, unit, display, description)
+
+
+def input_(name, start, unit, description, type="Real", display=None):
+    return Var(name, type, "input", "continuous" if type == "Real" else "discrete", start,
+               unit, display, description)
+
+
+def output(name, unit, description, type="Real", display=None):
+    return Var(name, type, "output", "continuous" if type == "Real" else "discrete", None,
+               unit if type == "Real" else None, display, description)
+
+
+_DEG = 57.29577951308232
+#: unit -> (SI base-unit exponents, [(display unit, factor, offset)]); display = factor * value
+UNITS: dict[str, tuple[dict[str, int], list[tuple[str, float, float]]]] = {
+    "1": ({}, []),
+    "m": ({"m": 1}, [("mm", 1000.0, 0.0)]),
+    "m2": ({"m": 2}, []),
+    "s": ({"s": 1}, []),
+    "1/s": ({"s": -1}, []),
+    "kg": ({"kg": 1}, [("t", 0.001, 0.0)]),
+    "rad": ({"rad": 1}, [("deg", _DEG, 0.0)]),
+    "rad/s": ({"rad": 1, "s": -1}, [("deg/s", _DEG, 0.0)]),
+    "m/s": ({"m": 1, "s": -1}, []),
+    "m/s2": ({"m": 1, "s": -2}, []),
+    "N": ({"kg": 1, "m": 1, "s": -2}, [("kN", 0.001, 0.0)]),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, [("kN.m", 0.001, 0.0)]),
+    "N/m": ({"kg": 1, "s": -2}, []),
+    "kg/m3": ({"kg": 1, "m": -3}, []),
+}

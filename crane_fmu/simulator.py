@@ -1,0 +1,189 @@
+"""The crane as a co-simulation component: drives, stepping, validity, outputs, state.
+
+:class:`CraneSimulator` is what the FMU slave wraps (and what a pure-Python master can step
+directly). It owns the 12-value state of the free coordinates and the drive state, and
+advances both over a communication step ``[t, t + H]``:
+
+Drive model (MODEL.md section 3). The inputs are rate commands. Over a step the drive ramps
+its rate linearly from the rate it had at ``t`` to the command read at ``t``, reaching it at
+``t + H``: a constant drive acceleration ``(cmd - rate) / H`` inside the step, so the drive's
+inertial excitation is kept, positions are exact quadratics, the reactions stay finite (no
+impulses) and RK4 keeps its order. The drive follows a command with a lag of one step,
+which vanishes as the step shrinks. Wind inputs are held over the step.
+
+Validity. A step is refused (the caller gets a message, the state is left as it was before
+the step) when an input is not finite, a drive leaves its range (luffing angle outside
+(0, 90) deg, rope shorter than :data:`ROPE_LENGTH_MIN`: the hook block would hit the
+sheaves), the state leaves the model's validity (:func:`crane_fmu.model.state_problem`), or
+the rope stays slack for longer than ``slack_time_limit``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from .drives import QuadraticSegment
+from .equilibrium import static_equilibrium
+from .integrate import FixedStepRK4
+from .model import Constants, derive, outputs, state_problem
+from .parameters import PAPER, CraneParameters
+
+__all__ = ["CraneSimulator", "ROPE_LENGTH_MIN", "OUTPUT_NAMES"]
+
+#: Shortest rope length (m) the hoist may reach: below it the hook block meets the sheaves.
+ROPE_LENGTH_MIN = 1.0
+
+#: Order of :meth:`CraneSimulator.output_values`.
+OUTPUT_NAMES = (
+    "slew.angle", "slew.rate", "luff.angle", "luff.rate", "rope.length", "rope.rate",
+    "boom.head.deflection.x", "boom.head.deflection.y", "boom.head.deflection.z",
+    "boom.head.pos.x", "boom.head.pos.y", "boom.head.pos.z",
+    "rope.stretch", "rope.tension",
+    "payload.pos.x", "payload.pos.y", "payload.pos.z",
+    "payload.swing.x", "payload.swing.y", "payload.swing.rate.x", "payload.swing.rate.y",
+    "payload.offset", "slew.torque", "luff.torque", "hoist.force", "rope.slack",
+)
+
+
+class CraneSimulator:
+    """Step the crane model over communication steps.
+
+    Parameters
+    ----------
+    params : the physical parameter set (validated in :meth:`initialize`).
+    max_step : longest RK4 sub-step inside a communication step, s.
+    slack_time_limit : how long the rope may stay slack (s) before a step is refused.
+    """
+
+    def __init__(self, params: CraneParameters = PAPER, max_step: float = 0.01,
+                 slack_time_limit: float = 1.0):
+        self.params = params
+        self.max_step = max_step
+        self.slack_time_limit = slack_time_limit
+        self.c: Constants | None = None
+        self.x: list[float] = [0.0] * 12
+        self.drive = [0.0] * 6          # alpha, alpha', beta, beta', l, l'
+        self.wind = [0.0] * 4
+        self.slack_time = 0.0
+        self.time = 0.0
+        self._out: list = [0.0] * len(OUTPUT_NAMES)
+
+    # -- set-up -------------------------------------------------------------------------
+    def problems(self) -> list[str]:
+        """Every problem of the parameter and solver settings (empty when valid)."""
+        probs = self.params.validate()
+        for name, v in (("solver.max_step", self.max_step),
+                        ("rope.slack.time_limit", self.slack_time_limit)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                probs.append(f"{name} = {v!r} [s]: must be a finite number > 0")
+        if not probs and self.params.rope_length_start < ROPE_LENGTH_MIN:
+            probs.append(f"rope_length_start (rope.length.start) = {self.params.rope_length_start}"
+                         f" [m]: must be >= {ROPE_LENGTH_MIN} (hook block at the sheaves)")
+        return probs
+
+    def configure(self):
+        """Validate the settings and derive the constants (the state is left alone).
+        Raises ValueError listing every problem."""
+        probs = self.problems()
+        if probs:
+            raise ValueError(f"{len(probs)} invalid crane setting(s):\n  " + "\n  ".join(probs))
+        self.c = derive(self.params)
+        self._rk = FixedStepRK4(self.c, self.max_step)
+
+    def initialize(self, wind: Sequence[float] = (0.0, 0.0, 0.0, 0.0), time: float = 0.0):
+        """:meth:`configure`, then start at the static equilibrium of the parameters under
+        the steady ``wind`` (head x, y, payload x, y; m/s, global) at ``time``."""
+        self.configure()
+        p = self.params
+        self.wind = [float(w) for w in wind]
+        self.drive = [p.slew_angle_start, 0.0, p.luff_angle_start, 0.0,
+                      p.rope_length_start, 0.0]
+        self.x = static_equilibrium(p, wind=self.wind)
+        self.slack_time = 0.0
+        self.time = float(time)
+        self._update_outputs()
+
+    # -- stepping ------------------------------------------------------------------------
+    def step(self, t: float, H: float, cmd: Sequence[float], wind: Sequence[float]) -> str | None:
+        """Advance from ``t`` to ``t + H`` with rate commands ``cmd = (slew rate [rad/s], luff
+        rate [rad/s], hoist rate [m/s, positive pays out])`` and the air velocities ``wind``.
+        Returns None, or a message saying why the step was refused (state unchanged)."""
+        if not (H > 0.0 and math.isfinite(H)):
+            return f"communication step size {H!r} s must be > 0"
+        for name, v in zip(("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd"), cmd):
+            if not math.isfinite(v):
+                return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
+        for name, v in zip(("wind.head.vel.x", "wind.head.vel.y", "wind.payload.vel.x",
+                            "wind.payload.vel.y"), wind):
+            if not math.isfinite(v):
+                return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
+        al, w, be, bd, l, ld = self.drive
+        acc = [(cmd[0] - w) / H, (cmd[1] - bd) / H, (cmd[2] - ld) / H]
+        segs = [QuadraticSegment(t, al, w, acc[0]), QuadraticSegment(t, be, bd, acc[1]),
+                QuadraticSegment(t, l, ld, acc[2])]
+        end = [s(t + H) for s in segs]
+        be1, l1 = end[1][0], end[2][0]
+        if not 0.0 < be1 < 0.5 * math.pi:
+            return (f"luffing angle would reach {math.degrees(be1):.3f} deg at t = {t + H:.6g} s,"
+                    " outside (0, 90) deg")
+        if l1 < ROPE_LENGTH_MIN:
+            return (f"rope length would reach {l1:.4g} m at t = {t + H:.6g} s, below "
+                    f"{ROPE_LENGTH_MIN} m (hook block at the sheaves)")
+        wl = [float(v) for v in wind]
+        s0, s1, s2 = segs
+
+        def inputs(tt):
+            a = s0(tt); b = s1(tt); c = s2(tt)
+            return [a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], *wl]
+
+        x = self._rk.advance(self.x, t, H, inputs)
+        u_end = inputs(t + H)
+        problem = state_problem(x, u_end, self.c)
+        if problem:
+            return f"at t = {t + H:.6g} s: {problem}"
+        o = outputs(x, u_end, self.c)
+        slack_time = self.slack_time + H if o.slack else 0.0
+        if slack_time > self.slack_time_limit:
+            return (f"rope slack for {slack_time:.3g} s at t = {t + H:.6g} s (limit "
+                    f"{self.slack_time_limit:g} s): the payload is falling or bouncing, "
+                    "outside the model's validity")
+        self.x = x
+        self.drive = [end[0][0], end[0][1], end[1][0], end[1][1], end[2][0], end[2][1]]
+        self.wind = wl
+        self.slack_time = slack_time
+        self.time = t + H
+        self._update_outputs(u_end, o)
+        return None
+
+    # -- outputs -------------------------------------------------------------------------
+    def _inputs_now(self) -> list[float]:
+        al, w, be, bd, l, ld = self.drive
+        return [al, w, 0.0, be, bd, 0.0, l, ld, 0.0, *self.wind]
+
+    def _update_outputs(self, u=None, o=None):
+        u = self._inputs_now() if u is None else u
+        x = self.x
+        o = outputs(x, u, self.c) if o is None else o
+        self._out = [u[0], u[1], u[3], u[4], u[6], u[7], x[0], x[1], x[2], *o.head_pos,
+                     x[3], o.tension, *o.payload_pos, x[4], x[5], x[10], x[11],
+                     o.payload_offset, o.slew_torque, o.luff_torque, o.hoist_force,
+                     bool(o.slack)]
+
+    def output_values(self) -> list:
+        """The outputs in :data:`OUTPUT_NAMES` order."""
+        return self._out
+
+    def output_dict(self) -> dict:
+        return dict(zip(OUTPUT_NAMES, self._out))
+
+    # -- state ---------------------------------------------------------------------------
+    def get_state(self) -> tuple:
+        """An immutable snapshot of everything that evolves (not the parameters)."""
+        return (tuple(self.x), tuple(self.drive), tuple(self.wind), self.slack_time,
+                self.time, tuple(self._out))
+
+    def set_state(self, state: tuple):
+        x, drive, wind, slack_time, time, out = state
+        self.x, self.drive, self.wind = list(x), list(drive), list(wind)
+        self.slack_time, self.time, self._out = float(slack_time), float(time), list(out)

@@ -1,0 +1,48 @@
+"""The variable table of Wind.fmu (plain data, no FMI import).
+
+The value reference of a variable is its row index; the names are a product contract.
+Parameters come from :class:`~wind_fmu.parameters.WindParameters`; outputs follow
+:data:`wind_fmu.model.OUTPUT_NAMES`.
+"""
+
+from __future__ import annotations
+
+from crane_cosim_fmi.table import Var, input_, output, parameter
+
+from .model import DEFAULT_HEAD_HEIGHT, DEFAULT_PAYLOAD_HEIGHT, OUTPUT_NAMES
+from .parameters import WindParameters, parameter_info
+
+__all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "params_from_values"]
+
+_DISPLAY = {"rad": "deg"}
+
+PARAMETERS: list[Var] = [
+    parameter(i.fmu_name, getattr(WindParameters(), i.name), i.unit,
+              f"{i.description} [{i.source}]", type="Integer" if i.integer else "Real",
+              display=_DISPLAY.get(i.unit))
+    for i in parameter_info()
+]
+
+INPUTS: list[Var] = [
+    input_("head.height", DEFAULT_HEAD_HEIGHT, "m", "height of the boom head above the "
+           "ground datum (global z), for the profile and the turbulence time constant"),
+    input_("payload.height", DEFAULT_PAYLOAD_HEIGHT, "m", "height of the payload (global z)"),
+]
+
+_OUT = {
+    "head.vel.x": ("m/s", "air velocity at the boom head, global x"),
+    "head.vel.y": ("m/s", "air velocity at the boom head, global y"),
+    "payload.vel.x": ("m/s", "air velocity at the payload, global x"),
+    "payload.vel.y": ("m/s", "air velocity at the payload, global y"),
+    "head.speed": ("m/s", "wind speed at the boom head (mean + turbulence)"),
+    "payload.speed": ("m/s", "wind speed at the payload (mean + turbulence)"),
+}
+OUTPUTS: list[Var] = [output(n, *_OUT[n]) for n in OUTPUT_NAMES]
+
+VARIABLES: list[Var] = PARAMETERS + INPUTS + OUTPUTS
+VR: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
+
+
+def params_from_values(values) -> WindParameters:
+    """The parameter set from the flat value list of the table (values in VR order)."""
+    return WindParameters(**{i.name: values[VR[i.fmu_name]] for i in parameter_info()})
