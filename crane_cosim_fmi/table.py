@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-__all__ = ["Var", "UNITS", "parameter", "input_", "output"]
+__all__ = ["Var", "UNITS", "parameter", "input_", "output", "markdown_table"]
 
 
 class Var(NamedTuple):
@@ -59,3 +59,24 @@ UNITS: dict[str, tuple[dict[str, int], list[tuple[str, float, float]]]] = {
     "N/m": ({"kg": 1, "s": -2}, []),
     "kg/m3": ({"kg": 1, "m": -3}, []),
 }
+
+
+def markdown_table(table) -> str:
+    """The table as Markdown (the README's variable tables are this, checked by a test)."""
+    rows = ["| name | causality | type | unit | start | description |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for v in table:
+        start = "" if v.start is None else (f"{v.start:.6g}" if isinstance(v.start, float)
+                                            else str(v.start))
+        desc = v.description.split(" [")[0]
+        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or ''} | {start} | "
+                    f"{desc} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":   # python -m crane_cosim_fmi.table: print the README's tables
+    from crane_fmu.interface import VARIABLES as _CRANE
+    from wind_fmu.interface import VARIABLES as _WIND
+
+    print("### Crane.fmu\n\n" + markdown_table(_CRANE) + "\n\n### Wind.fmu\n\n"
+          + markdown_table(_WIND))

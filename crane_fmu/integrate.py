@@ -53,11 +53,11 @@ class FixedStepRK4:
         x = list(x)
         for i in range(n):
             t = t0 + i * h
-            k1 = evaluate(x, inputs(t), c)[0]
+            k1 = evaluate(x, inputs(t), c, False)
             um = inputs(t + h2)
-            k2 = evaluate([a + h2 * b for a, b in zip(x, k1)], um, c)[0]
-            k3 = evaluate([a + h2 * b for a, b in zip(x, k2)], um, c)[0]
-            k4 = evaluate([a + h * b for a, b in zip(x, k3)], inputs(t + h), c)[0]
+            k2 = evaluate([a + h2 * b for a, b in zip(x, k1)], um, c, False)
+            k3 = evaluate([a + h2 * b for a, b in zip(x, k2)], um, c, False)
+            k4 = evaluate([a + h * b for a, b in zip(x, k3)], inputs(t + h), c, False)
             x = [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
                  for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
         return x
@@ -100,7 +100,7 @@ def simulate_reference(consts: Constants, x0: Sequence[float], inputs: Inputs,
     def fun(t, y):
         yl = y.tolist()
         u = inputs(t)
-        dx = evaluate(yl[:n_x], u, c)[0]
+        dx = evaluate(yl[:n_x], u, c, False)
         if extra is not None:
             dx = dx + list(extra(t, yl[:n_x], u))
         return dx

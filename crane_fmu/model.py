@@ -145,13 +145,14 @@ def derive(params: CraneParameters) -> Constants:
     )
 
 
-def evaluate(x: Sequence[float], u: Sequence[float], c: Constants):
+def evaluate(x: Sequence[float], u: Sequence[float], c: Constants, full: bool = True):
     """Evaluate the model at state ``x`` and inputs ``u``.
 
     Returns ``(dxdt, aux)``: ``dxdt`` the 12 state derivatives (list of floats) and ``aux`` the
     tuple ``(s_r, rho, f_el_slew, N, tension, slack, kg, ca, sa, v_r, v_q)`` of slewing-frame
-    vectors that :func:`outputs` turns into drive reactions and positions. This is the only
-    place the equations of motion are written.
+    vectors that :func:`outputs` turns into drive reactions and positions; with ``full=False``
+    only ``dxdt`` (the integrators' hot path). This is the only place the equations of motion
+    are written.
     """
     m_r, m_q, lb, a, kx, ky, kz, cdx, cdy, cdz, ea, cg_coef, g, cth_coef, mu2mq, kw_r, kw_q, _ = c
     ux, uy, uz, dl, tx, ty, vux, vuy, vuz, vdl, wx, wy = x
@@ -225,6 +226,8 @@ def evaluate(x: Sequence[float], u: Sequence[float], c: Constants):
     aty = (qx * e2x + qy * cty + qz * e2z - 2.0 * Ld * wy - L * cty * sty * wx * wx) / L
 
     dx = [vux, vuy, vuz, vdl, wx, wy, aux_, hy, auz, add, atx, aty]
+    if not full:
+        return dx
     aux = ((srx, py, pz), (rx, ry, rz), (Rfx, fy, Rfz), (Nx, Ny, Nz), tension, slack, kg,
            ca, sa, (Vrx, Vry, dsz), (Vqx, Vqy, dsz + drz))
     return dx, aux
@@ -232,7 +235,7 @@ def evaluate(x: Sequence[float], u: Sequence[float], c: Constants):
 
 def rhs(t: float, x: Sequence[float], u: Sequence[float], c: Constants) -> list[float]:
     """dx/dt of the six free coordinates and their rates (see the module docstring)."""
-    return evaluate(x, u, c)[0]
+    return evaluate(x, u, c, False)
 
 
 class Outputs(NamedTuple):

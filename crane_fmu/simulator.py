@@ -139,6 +139,7 @@ class CraneSimulator:
 
         x = self._rk.advance(self.x, t, H, inputs)
         u_end = inputs(t + H)
+        u_end[1], u_end[4], u_end[7] = cmd[0], cmd[1], cmd[2]     # exactly the commands
         problem = state_problem(x, u_end, self.c)
         if problem:
             return f"at t = {t + H:.6g} s: {problem}"
@@ -149,7 +150,8 @@ class CraneSimulator:
                     f"{self.slack_time_limit:g} s): the payload is falling or bouncing, "
                     "outside the model's validity")
         self.x = x
-        self.drive = [end[0][0], end[0][1], end[1][0], end[1][1], end[2][0], end[2][1]]
+        self.drive = [end[0][0], float(cmd[0]), end[1][0], float(cmd[1]), end[2][0],
+                      float(cmd[2])]
         self.wind = wl
         self.slack_time = slack_time
         self.time = t + H
