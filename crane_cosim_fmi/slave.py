@@ -19,7 +19,8 @@ from pythonfmu import Boolean, Integer, Real
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 __all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
-           "get_booleans", "set_booleans", "log", "guarded", "pack_state", "unpack_state", "unpack_state_or_none",
+           "get_booleans", "set_booleans", "enter_initialization", "exit_initialization",
+           "initial_values", "log", "guarded", "pack_state", "unpack_state", "unpack_state_or_none",
            "Fmi2Status"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -77,6 +78,47 @@ def set_booleans(self, vrs, values):
 def log(slave, msg: str, status=Fmi2Status.error) -> None:
     """Log ``msg``; the FMI logger treats a message as a printf format, so ``%`` is escaped."""
     slave.log(msg.replace("%", "%%"), status)
+
+
+def enter_initialization(slave, recompute) -> None:
+    """Make outputs read during initialization mode consistent with the parameters and
+    inputs set so far (FMI 2.0: calculated outputs may be read in initialization mode, and
+    masters such as libcosim propagate them to connected inputs before
+    ``fmi2ExitInitializationMode``). Until :func:`exit_initialization`, a get after a set
+    first calls ``recompute()``; afterwards the fast class-level accessors are back."""
+    slave._dirty = True
+
+    def getter(read):
+        def get(vrs):
+            if slave._dirty:
+                slave._dirty = False
+                guarded(slave, "computing the initial outputs", recompute)
+            return read(slave, vrs)
+        return get
+
+    def setter(write):
+        def set_(vrs, values):
+            write(slave, vrs, values)
+            slave._dirty = True
+        return set_
+
+    slave.get_real, slave.set_real = getter(get_values), setter(set_values)
+    slave.get_integer, slave.set_integer = getter(get_integers), setter(set_integers)
+    slave.get_boolean, slave.set_boolean = getter(get_booleans), setter(set_booleans)
+
+
+def exit_initialization(slave) -> None:
+    """Back to the fast accessors (see :func:`enter_initialization`)."""
+    for name in ("get_real", "set_real", "get_integer", "set_integer", "get_boolean",
+                 "set_boolean"):
+        slave.__dict__.pop(name, None)
+
+
+def initial_values(table) -> list:
+    """The value list of a table: start values, and 0 / False for calculated outputs."""
+    return [v.start if v.start is not None else (False if v.type == "Boolean" else
+                                                   0 if v.type == "Integer" else 0.0)
+            for v in table]
 
 
 def guarded(slave, what: str, fn, *args, failure=False):

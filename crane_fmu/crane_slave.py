@@ -39,7 +39,7 @@ class Crane(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._v = [v.start for v in VARIABLES]
+        self._v = fmi.initial_values(VARIABLES)
         fmi.register_table(self, VARIABLES)
         self._sim = None
         self._refusal = None
@@ -49,10 +49,16 @@ class Crane(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
 
+    def enter_initialization_mode(self):
+        fmi.enter_initialization(self, lambda: self._initialize(quiet=True))
+
     def exit_initialization_mode(self):
+        fmi.exit_initialization(self)
         fmi.guarded(self, "exit_initialization_mode", self._initialize)
 
-    def _initialize(self):
+    def _initialize(self, quiet=False):
+        """Validate and start at the static equilibrium; ``quiet`` (initialization mode, when
+        the importer may still change parameters) computes the outputs without refusing."""
         self._refusal = None
         if crane_cosim_fmi.SUPPORT_VERSION != _REQUIRED_SUPPORT:
             self._refuse(f"this FMU needs crane_cosim_fmi version {_REQUIRED_SUPPORT}, but "
@@ -61,6 +67,8 @@ class Crane(Fmi2Slave):
             return
         self._sim = self._make_simulator()
         problems = self._sim.problems()
+        if problems and quiet:
+            return
         if problems:
             self._refuse("invalid parameters, every step will be refused:\n  "
                          + "\n  ".join(problems))

@@ -370,3 +370,29 @@ def test_wind_fmu_matches_the_library(fmus):
             assert got == want, k
     finally:
         s.close()
+
+
+def test_outputs_read_in_initialization_mode_follow_what_was_set(fmus):
+    """Masters (libcosim) read calculated outputs in initialization mode and propagate them
+    before fmi2ExitInitializationMode: they must be the equilibrium of what was set so far,
+    not placeholders (a placeholder once reached the crane as -1 m/s of wind)."""
+    s = Slave(fmus["Crane"])
+    f = s.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    assert s.get("rope.tension") == pytest.approx(50e3 * 9.81, rel=1e-12)
+    f.setReal([s.vr["payload.mass"]], [10e3])
+    assert s.get("rope.tension") == pytest.approx(10e3 * 9.81, rel=1e-12)
+    f.setReal([s.vr["wind.payload.vel.x"]], [8.0])
+    assert s.get("payload.swing.x") > 0.0
+    assert f.getBoolean([s.vr["rope.slack"]]) == [False]
+    f.exitInitializationMode()
+    assert s.get("payload.swing.x") > 0.0
+    s.close()
+    w = Slave(fmus["Wind"])
+    w.fmu.setupExperiment(startTime=0.0)
+    w.fmu.enterInitializationMode()
+    w.fmu.setReal([w.vr["mean.speed"], w.vr["onset.time"]], [9.35, 0.0])
+    assert w.get("head.speed") > 5.0
+    w.fmu.exitInitializationMode()
+    w.close()

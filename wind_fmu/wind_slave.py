@@ -37,7 +37,7 @@ class Wind(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._v = [v.start for v in VARIABLES]
+        self._v = fmi.initial_values(VARIABLES)
         fmi.register_table(self, VARIABLES)
         self._model = None
         self._refusal = None
@@ -46,10 +46,16 @@ class Wind(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
 
+    def enter_initialization_mode(self):
+        fmi.enter_initialization(self, lambda: self._initialize(quiet=True))
+
     def exit_initialization_mode(self):
+        fmi.exit_initialization(self)
         fmi.guarded(self, "exit_initialization_mode", self._initialize)
 
-    def _initialize(self):
+    def _initialize(self, quiet=False):
+        """Validate and evaluate the wind at the start time; ``quiet`` (initialization mode)
+        computes the outputs without refusing."""
         self._refusal = None
         if crane_cosim_fmi.SUPPORT_VERSION != _REQUIRED_SUPPORT:
             self._refuse(f"this FMU needs crane_cosim_fmi version {_REQUIRED_SUPPORT}, but "
@@ -57,6 +63,8 @@ class Wind(Fmi2Slave):
             return
         params = params_from_values(self._v)
         problems = params.problems()
+        if problems and quiet:
+            return
         if problems:
             self._refuse("invalid parameters, every step will be refused:\n  "
                          + "\n  ".join(problems))
@@ -66,7 +74,8 @@ class Wind(Fmi2Slave):
             self._model = WindModel(params, v[_I0], v[_I0 + 1])
             v[_O0:_O1] = self._model.advance(self._start_time)
         except ValueError as exc:
-            self._refuse(str(exc))
+            if not quiet:
+                self._refuse(str(exc))
 
     def _refuse(self, msg):
         self._refusal = msg
