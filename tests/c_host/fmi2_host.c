@@ -2,16 +2,22 @@
  * standard C API, sets parameters, steps with constant inputs and prints outputs.
  *
  * usage: fmi2_host DIR MODEL_ID GUID NSTEPS STEP [p VR VALUE]... [u VR VALUE]... [o VR]...
- *   p VR VALUE   a Real parameter set in initialization mode
- *   u VR VALUE   a Real input set before every step
- *   o VR         a Real output printed after the last step, "VR %.17g"
- * Exit codes: 0 ok, 2 load error, 3 an FMI call failed (its status is printed).
+ *                  [--quick-exit]
+ *   p VR VALUE    a Real parameter set in initialization mode
+ *   u VR VALUE    a Real input set before every step
+ *   o VR          a Real output printed after the last step, "VR %.17g"
+ *   --quick-exit  after fmi2FreeInstance, flush and _exit(rc): skips the exit handlers and
+ *                 library destructors (pythonfmu's stock binary finalizes Python there, which
+ *                 can crash once numpy/scipy were imported)
+ * Exit codes: 0 ok, 2 load error, 3 an FMI call failed (its status is printed). The last line
+ * printed, "done rc N", shows that every FMI call up to fmi2FreeInstance has returned.
  */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -45,8 +51,8 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
 
 int main(int argc, char **argv) {
     if (argc < 6) {
-        fprintf(stderr, "usage: %s DIR MODEL_ID GUID NSTEPS STEP [p VR V]... [u VR V]... [o VR]...\n",
-                argv[0]);
+        fprintf(stderr, "usage: %s DIR MODEL_ID GUID NSTEPS STEP [p VR V]... [u VR V]... [o VR]...\n"
+                        "       [--quick-exit]\n", argv[0]);
         return 2;
     }
     const char *dir = argv[1], *id = argv[2], *guid = argv[3];
@@ -55,8 +61,11 @@ int main(int argc, char **argv) {
     fmi2ValueReference pv[MAXV], uv[MAXV], ov[MAXV];
     fmi2Real pval[MAXV], uval[MAXV], oval[MAXV];
     size_t np = 0, nu = 0, no = 0;
+    int fast_exit = 0;
     for (int i = 6; i < argc; i++) {
-        if (!strcmp(argv[i], "p") && i + 2 < argc && np < MAXV) {
+        if (!strcmp(argv[i], "--quick-exit")) {
+            fast_exit = 1;
+        } else if (!strcmp(argv[i], "p") && i + 2 < argc && np < MAXV) {
             pv[np] = (fmi2ValueReference)atoi(argv[i + 1]); pval[np++] = atof(argv[i + 2]); i += 2;
         } else if (!strcmp(argv[i], "u") && i + 2 < argc && nu < MAXV) {
             uv[nu] = (fmi2ValueReference)atoi(argv[i + 1]); uval[nu++] = atof(argv[i + 2]); i += 2;
@@ -105,5 +114,6 @@ out:
     printf("done rc %d\n", rc);
     fflush(stdout);
     fflush(stderr);
+    if (fast_exit) _exit(rc);
     return rc;
 }
