@@ -1,4 +1,5 @@
-"""Build and check the project's FMUs: ``python build_fmus.py [--out build]``.
+"""Build and check the project's FMUs and the SSP: ``python build_fmus.py [--out build]``
+(the same as ``crane-cosim build`` and ``python -m cosim.build``).
 
 For each FMU (``Crane.fmu`` from ``crane_fmu/``, ``Wind.fmu`` from ``wind_fmu/``):
 
@@ -11,6 +12,11 @@ For each FMU (``Crane.fmu`` from ``crane_fmu/``, ``Wind.fmu`` from ``wind_fmu/``
    capability flags (FMU state get/set and serialization on; no input interpolation);
 3. check it: ``fmpy.validation.validate_fmu`` must report nothing, and a fresh process must
    load it, initialise it and take a step.
+
+Then it packs ``CraneWind.ssp``: ``ssp/SystemStructure.ssd`` at the root, the FMUs and the
+parameter sets ``ssp/*.ssv`` under ``resources/``, and checks that it validates against the
+SSP 1.0 schemas (``fmpy.ssp.ssd.read_ssd``), that every connector and parameter names a
+variable of its FMU with the right causality, and that libcosim loads it.
 
 Run it as its own process: pythonfmu imports the slave module into the building process,
 and an FMU loaded later in that process would run that copy, not the bundled one.
@@ -29,7 +35,8 @@ import zipfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[1]
+SSP_SOURCE = ROOT / "ssp"
 
 #: name -> (slave script, bundled packages, table module)
 FMUS = {
@@ -184,21 +191,91 @@ def check_fmu(path: Path) -> None:
         raise RuntimeError(f"{path.name} failed its smoke run:\n{r.stdout}\n{r.stderr}")
 
 
+def pack_ssp(out: Path, fmus: dict[str, Path]) -> Path:
+    """Zip the SSD, the FMUs and the parameter sets into ``out/CraneWind.ssp``."""
+    target = out / "CraneWind.ssp"
+    tmp = target.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.write(SSP_SOURCE / "SystemStructure.ssd", "SystemStructure.ssd")
+        for ssv in sorted(SSP_SOURCE.glob("*.ssv")):
+            z.write(ssv, f"resources/{ssv.name}")
+        for name, path in fmus.items():
+            z.write(path, f"resources/{name}.fmu")
+    tmp.replace(target)
+    return target
+
+
+_LIBCOSIM = textwrap.dedent("""
+    import sys
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.ERROR)
+    from libcosimpy.CosimExecution import CosimExecution
+    ex = CosimExecution.from_ssp_file(sys.argv[1])
+    assert ex.num_slaves() == 2, ex.num_slaves()
+    assert ex.step(2), "libcosim could not step the system"
+    print("libcosim ok")
+""")
+
+
+def check_ssp(path: Path) -> None:
+    """Schema-validate the SSP, check its names against the FMUs, and load it in libcosim."""
+    from fmpy import read_model_description
+    from fmpy.ssp.ssd import read_ssd
+
+    from cosim.system import load_system
+
+    read_ssd(str(path))                                   # validates against the SSP 1.0 XSDs
+    system = load_system(path)
+    try:
+        for comp in system.components.values():
+            md = read_model_description(str(comp.fmu))
+            causality = {v.name: v.causality for v in md.modelVariables}
+            for conn, kind in comp.connectors.items():
+                if causality.get(conn) != kind:
+                    raise RuntimeError(f"SSP connector {comp.name}.{conn} ({kind}) is "
+                                       f"{causality.get(conn, 'not a variable')} in the FMU")
+            for pset in system.parameter_sets.values():
+                for var in pset.get(comp.name, {}):
+                    if causality.get(var) != "parameter":
+                        raise RuntimeError(f"parameter set value {comp.name}.{var} is not a "
+                                           "parameter of the FMU")
+    finally:
+        system.close()
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        print("libcosimpy not installed: skipped the libcosim load check")
+        return
+    r = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(path)], capture_output=True,
+                       text=True, timeout=120)
+    if r.returncode != 0 or "libcosim ok" not in r.stdout:
+        raise RuntimeError(f"libcosim could not run {path.name}:\n{r.stdout}\n{r.stderr}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build", help="output folder")
     ap.add_argument("--no-check", action="store_true", help="skip validation and smoke runs")
-    ap.add_argument("names", nargs="*", default=list(FMUS), help=f"FMUs to build {list(FMUS)}")
+    ap.add_argument("names", nargs="*", default=list(FMUS),
+                    help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
     args = ap.parse_args(argv)
     unknown = [n for n in args.names if n not in FMUS]
     if unknown:
         ap.error(f"unknown FMU(s) {unknown}; valid: {list(FMUS)}")
+    built = {}
     for name in args.names:
         t0 = time.perf_counter()
-        path = build_fmu(name, args.out)
+        built[name] = path = build_fmu(name, args.out)
         if not args.no_check:
             check_fmu(path)
         print(f"{path} built{'' if args.no_check else ' and checked'} "
+              f"in {time.perf_counter() - t0:.1f} s")
+    if set(built) == set(FMUS):
+        t0 = time.perf_counter()
+        ssp = pack_ssp(args.out, built)
+        if not args.no_check:
+            check_ssp(ssp)
+        print(f"{ssp} packed{'' if args.no_check else ' and checked'} "
               f"in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -8,7 +8,7 @@ import pytest  # noqa: E402
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
-    """Crane.fmu and Wind.fmu built fresh by build_fmus.py for this test session."""
+    """Crane.fmu, Wind.fmu and CraneWind.ssp built fresh by build_fmus.py for this session."""
     import fmu_host
 
     paths = fmu_host.build_fmus(tmp_path_factory.mktemp("fmus"))

@@ -20,12 +20,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def build_fmus(out: Path) -> dict[str, Path]:
-    """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``."""
+    """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
+    FMUs and the SSP."""
     r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
                        capture_output=True, text=True, timeout=600)
     if r.returncode != 0:
         raise RuntimeError(f"build_fmus.py failed:\n{r.stdout}\n{r.stderr}")
-    return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu"}
+    return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu", "SSP": out / "CraneWind.ssp"}
 
 
 class Slave:

@@ -1,0 +1,11 @@
+"""Build and check Crane.fmu, Wind.fmu and CraneWind.ssp into build/ (see cosim/build.py).
+
+Usage: ``python build_fmus.py [--out DIR] [--no-check] [Crane] [Wind]``
+"""
+
+import sys
+
+from cosim.build import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""``crane-cosim``: run, list, plot and build from the command line.
+
+    crane-cosim run [SCENARIO] [--stop T] [--step H] [--out DIR] [--no-plots] [--seed N]
+                    [--set crane.payload.mass=2e4 ...] [--slew PROFILE] [--luff PROFILE]
+                    [--hoist PROFILE] [--parameter-set NAME] [--ssp PATH]
+    crane-cosim list [scenarios|parameter-sets|variables]
+    crane-cosim plot RESULTS.csv [--out DIR]
+    crane-cosim build [--out DIR]
+
+``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
+the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
+number (constant rate), ``paper1``/``paper2`` or ``file.csv[:column]`` (a table with a
+``time`` column, piecewise linear). Exit status: 0 done, 1 a component refused (the CSV
+keeps every row reached), 2 bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    return text
+
+
+def _cmd_run(a) -> int:
+    from .observers import read_csv
+    from .run import run
+    from .scenarios import get_scenario
+    from .summary import format_summary, summarize
+
+    overrides = {}
+    for item in a.set or []:
+        name, eq, value = item.partition("=")
+        if not eq:
+            raise SystemExit(f"--set {item!r}: expected component.variable=value")
+        overrides[name] = _value(value)
+    drives = {k: v for k, v in (("slew.rate.cmd", a.slew), ("luff.rate.cmd", a.luff),
+                                ("hoist.rate.cmd", a.hoist)) if v is not None}
+    out = Path(a.out)
+    res = run(a.scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
+              step=a.step, output_interval=a.output_interval, out_dir=out,
+              overrides=overrides, drives=drives, seed=a.seed, plots=not a.no_plots,
+              progress=None if not a.no_progress else False)
+    rate = res.reached / res.wall_time if res.wall_time > 0 else float("nan")
+    print(f"{a.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
+          f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
+    if res.csv:
+        print(f"results: {res.csv}")
+    for p in res.plots:
+        print(f"plot:    {p}")
+    if res.error is not None:
+        print(f"STOPPED at t = {res.error.time:.6g} s by {res.error.component}: "
+              f"{res.error.status}: {res.error.message}\n"
+              f"the CSV keeps the {len(res.data['time'])} rows recorded up to t = "
+              f"{res.reached:g} s", file=sys.stderr)
+        return 1
+    sc = get_scenario(a.scenario)
+    baseline = None
+    note = ""
+    if sc.baseline:
+        bl = out / f"{sc.baseline}.csv"
+        if bl.exists():
+            baseline = read_csv(bl)
+        else:
+            note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
+                    "increments over the windless case)")
+    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters), note))
+    return 0
+
+
+def _cmd_list(a) -> int:
+    from .run import DEFAULT_SSP, ensure_built
+    from .scenarios import SCENARIOS
+    from .system import load_system
+
+    what = a.what
+    if what in ("scenarios", None):
+        print("scenarios:")
+        for s in SCENARIOS.values():
+            drives = ", ".join(f"{k}={v}" for k, v in s.drives.items())
+            print(f"  {s.name:16s} {s.description}; {drives}; stop {s.stop_time:g} s")
+    if what in ("parameter-sets", "variables", None):
+        system = load_system(ensure_built(Path(a.ssp) if a.ssp else DEFAULT_SSP))
+        try:
+            if what in ("parameter-sets", None):
+                print("parameter sets (in the SSP):")
+                for name, per in system.parameter_sets.items():
+                    vals = ", ".join(f"{c}.{k}={v:g}" if isinstance(v, float) else f"{c}.{k}={v}"
+                                     for c, d in per.items() for k, v in d.items())
+                    default = " (default)" if name == system.default_parameter_set else ""
+                    print(f"  {name}{default}: {vals}")
+            if what in ("variables", None):
+                from fmpy import read_model_description
+
+                for comp in system.components.values():
+                    md = read_model_description(str(comp.fmu))
+                    print(f"variables of {comp.name} ({comp.fmu.name}):")
+                    for v in md.modelVariables:
+                        unit = f" [{v.unit}]" if getattr(v, "unit", None) else ""
+                        print(f"  {comp.name}.{v.name:28s} {v.causality:9s} {v.type:7s}{unit}"
+                              f"  {v.description or ''}")
+        finally:
+            system.close()
+    return 0
+
+
+def _cmd_plot(a) -> int:
+    from .observers import read_csv
+    from .plots import plot_results
+
+    csv = Path(a.csv)
+    if not csv.exists():
+        raise SystemExit(f"no such file: {csv}")
+    for p in plot_results(read_csv(csv), Path(a.out) if a.out else csv.parent, csv.stem):
+        print(p)
+    return 0
+
+
+def _cmd_build(a) -> int:
+    return subprocess.call([sys.executable, "-m", "cosim.build", "--out", a.out])
+
+
+def main(argv=None) -> int:
+    from .scenarios import SCENARIOS
+
+    ap = argparse.ArgumentParser(prog="crane-cosim", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd")
+    r = sub.add_parser("run", help="run a scenario through the SSP")
+    r.add_argument("scenario", nargs="?", default="paper-slew-50t",
+                   help=f"one of {sorted(SCENARIOS)} (default paper-slew-50t)")
+    r.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    r.add_argument("--step", type=float, default=0.01, help="communication step [s]")
+    r.add_argument("--output-interval", type=float, default=0.05, help="recording interval [s]")
+    r.add_argument("--out", default="results", help="output folder (default results/)")
+    r.add_argument("--no-plots", action="store_true", help="write the CSV only")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--seed", type=int, help="seed of the wind turbulence")
+    r.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
+                   help="override a parameter (repeatable)")
+    r.add_argument("--slew", metavar="PROFILE", help="slew rate command profile [rad/s]")
+    r.add_argument("--luff", metavar="PROFILE", help="luffing rate command profile [rad/s]")
+    r.add_argument("--hoist", metavar="PROFILE", help="hoist rate command profile [m/s]")
+    r.add_argument("--parameter-set", help="parameter set of the SSP (default: the scenario's)")
+    r.add_argument("--ssp", help="SSP package (default build/CraneWind.ssp, built if missing)")
+    li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
+    li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"])
+    li.add_argument("--ssp")
+    p = sub.add_parser("plot", help="plot a results CSV to PNG files")
+    p.add_argument("csv")
+    p.add_argument("--out", help="folder for the PNGs (default: beside the CSV)")
+    b = sub.add_parser("build", help="build the FMUs and the SSP")
+    b.add_argument("--out", default="build")
+    a = ap.parse_args(argv)
+    if a.cmd is None:
+        a = ap.parse_args(["run", *(argv or [])])
+    try:
+        return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
+                "build": _cmd_build}[a.cmd](a)
+    except (KeyError, ValueError, FileNotFoundError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"crane-cosim: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Drive input profiles: what the master feeds the crane's rate commands.
+
+A profile is a callable ``rate(t) -> float``. Three kinds, for slew, luffing and hoisting:
+
+* the paper's slew signals (:func:`paper_slew_signal`): a trapezoidal rate with sinusoidal
+  acceleration ramps (exact closed form, :class:`crane_fmu.drives.SmoothRate`);
+* constants (:func:`constant`);
+* piecewise-linear tables read from CSV (:func:`csv_profile`), held before the first and
+  after the last row.
+
+:func:`parse_profile` turns a command-line word into one: a number, ``paper1``, ``paper2`` or
+``file.csv[:column]``.
+
+The paper's signals (MODEL.md section 6; the figures give the plateaus, the ramp lengths are
+our choice, read off the figures' acceleration peaks where they are legible):
+
+=========  ======  ==============================  ==============================
+signal     rate    acceleration ramp               deceleration ramp
+=========  ======  ==============================  ==============================
+1 (50 t)   1.8°/s  9-11 s (2 s, peak 1.8°/s², the  70-75 s (5 s, peak 0.72°/s²)
+                   figure's 1.7 at 10 s)
+2 (10 t)   3°/s    104-106 s (2 s, peak 3°/s², the 170-175 s (5 s, peak 1.2°/s²)
+                   figure's 3.25 at 105 s)
+=========  ======  ==============================  ==============================
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Callable
+
+from crane_fmu.drives import PiecewiseLinearRate, SmoothRate
+
+__all__ = ["Profile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
+           "PAPER_SIGNALS"]
+
+Profile = Callable[[float], float]
+
+#: signal number -> (rate rad/s, accel start, accel duration, decel start, decel duration)
+PAPER_SIGNALS = {
+    1: (math.radians(1.8), 9.0, 2.0, 70.0, 5.0),
+    2: (math.radians(3.0), 104.0, 2.0, 170.0, 5.0),
+}
+
+
+class _Rate:
+    """The rate of a drive profile from :mod:`crane_fmu.drives` (which gives q, q', q'')."""
+
+    def __init__(self, profile, label: str):
+        self.profile, self.label = profile, label
+
+    def __call__(self, t: float) -> float:
+        return self.profile(t)[1]
+
+    def __repr__(self) -> str:
+        return self.label
+
+
+def paper_slew_signal(number: int) -> Profile:
+    """The paper's slew signal 1 or 2 as a rate profile in rad/s."""
+    if number not in PAPER_SIGNALS:
+        raise ValueError(f"unknown paper slew signal {number!r}; valid: {sorted(PAPER_SIGNALS)}")
+    w, t1, d1, t2, d2 = PAPER_SIGNALS[number]
+    return _Rate(SmoothRate(ramps=[(t1, d1, w), (t2, d2, -w)]), f"paper{number}")
+
+
+def constant(value: float) -> Profile:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"a constant profile must be finite, got {value!r}")
+    return _Rate(SmoothRate(v0=v), f"{v:g}")
+
+
+def csv_profile(path: str | Path, column: str | None = None) -> Profile:
+    """Piecewise-linear profile from a CSV file with a header: a ``time`` column (s) and the
+    value column ``column`` (default: the second column)."""
+    path = Path(path)
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if len(rows) < 2:
+        raise ValueError(f"{path}: needs a header and at least one row")
+    header = [h.strip() for h in rows[0]]
+    if "time" not in header:
+        raise ValueError(f"{path}: no 'time' column in header {header}")
+    it = header.index("time")
+    if column is None:
+        others = [i for i in range(len(header)) if i != it]
+        if not others:
+            raise ValueError(f"{path}: no value column")
+        ic = others[0]
+    elif column in header:
+        ic = header.index(column)
+    else:
+        raise ValueError(f"{path}: no column {column!r}; columns: {header}")
+    try:
+        times = [float(r[it]) for r in rows[1:] if r]
+        values = [float(r[ic]) for r in rows[1:] if r]
+    except (ValueError, IndexError) as e:
+        raise ValueError(f"{path}: not a numeric table ({e})") from None
+    return _Rate(PiecewiseLinearRate(times, values), f"{path.name}:{header[ic]}")
+
+
+def parse_profile(text: str) -> Profile:
+    """A profile from a word: ``0.03`` (constant), ``paper1``/``paper2`` or
+    ``file.csv[:column]``."""
+    t = text.strip()
+    if t.lower() in ("paper1", "paper2"):
+        return paper_slew_signal(int(t[-1]))
+    try:
+        return constant(float(t))
+    except ValueError:
+        pass
+    path, _, col = t.partition(":") if ":" in t and not Path(t).exists() else (t, "", "")
+    if not Path(path).exists():
+        raise ValueError(f"profile {text!r} is neither a number, paper1/paper2, nor an "
+                         "existing CSV file")
+    return csv_profile(path, col or None)

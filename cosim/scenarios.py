@@ -1,0 +1,61 @@
+"""Named scenarios: a parameter set of the SSP, drive profiles, a stop time, and what the
+paper reports for the case (MODEL.md section 6), for the side-by-side summary."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["Scenario", "SCENARIOS", "get_scenario", "DEFAULT_RECORD"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    parameter_set: str                    # name of an .ssv in the SSP
+    stop_time: float                      # s
+    drives: dict = field(default_factory=dict)   # crane input -> profile word (profiles.py)
+    slew_end: float = 0.0                 # s, when the slewing has stopped
+    baseline: str | None = None           # scenario the summary compares with (no wind)
+    paper: dict = field(default_factory=dict)    # quantity -> (paper model, ADAMS or None)
+
+
+SCENARIOS = {
+    "paper-slew-50t": Scenario(
+        "paper-slew-50t", "50 t payload, slew signal 1 (1.8 deg/s), no wind (paper Sect. 4.2)",
+        "paper-slew-50t", 150.0, {"slew.rate.cmd": "paper1"}, slew_end=75.0,
+        paper={"boom-head Z deflection at rest after slewing [mm]": (-1767.3, -1764.6),
+               "peak swing, luffing plane [deg]": (2.31, 2.10),
+               "peak swing, slewing plane [deg]": (2.60, 2.54)}),
+    "paper-slew-10t": Scenario(
+        "paper-slew-10t", "10 t payload, slew signal 2 (3 deg/s), no wind (paper Sect. 4.3)",
+        "paper-slew-10t", 260.0, {"slew.rate.cmd": "paper2"}, slew_end=175.0,
+        paper={"peak swing, luffing plane [deg]": (5.19, None),
+               "peak swing, slewing plane [deg]": (4.29, None)}),
+    "paper-wind-10t": Scenario(
+        "paper-wind-10t", "10 t payload, slew signal 2, wind 9.35 m/s toward 30 deg from +x "
+        "from 100 s (paper Sect. 4.3)",
+        "paper-wind-10t", 260.0, {"slew.rate.cmd": "paper2"}, slew_end=175.0,
+        baseline="paper-slew-10t",
+        paper={"boom-head equilibrium shift under the mean wind [mm]": (-21.0, None),
+               "increase of peak swing, luffing plane [deg]": (0.19, None),
+               "increase of peak swing, slewing plane [deg]": (0.29, None),
+               "largest wind-induced payload offset [mm]": (385.0, None)}),
+}
+
+#: (component, variable) pairs recorded by default.
+DEFAULT_RECORD = [("crane", v) for v in (
+    "slew.angle", "slew.rate", "slew.rate.cmd", "luff.angle", "rope.length",
+    "boom.head.deflection.x", "boom.head.deflection.y", "boom.head.deflection.z",
+    "boom.head.pos.x", "boom.head.pos.y", "boom.head.pos.z",
+    "payload.pos.x", "payload.pos.y", "payload.pos.z", "payload.swing.x", "payload.swing.y",
+    "payload.offset", "rope.tension", "slew.torque", "luff.torque", "hoist.force")] + \
+    [("wind", v) for v in ("head.speed", "payload.speed", "head.vel.x", "head.vel.y",
+                           "payload.vel.x", "payload.vel.y")]
+
+
+def get_scenario(name: str) -> Scenario:
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise KeyError(f"unknown scenario {name!r}; valid: {sorted(SCENARIOS)}") from None

@@ -1,0 +1,252 @@
+"""Co-simulation slaves: one protocol, an FMU implementation (fmpy) and a Python one.
+
+A slave is addressed by variable *names*; the algorithm resolves them once to handles
+(:meth:`Slave.refs`) and then moves plain lists of floats. Any failure of a slave call
+raises :class:`SlaveError` naming the component, the simulation time, the FMI status and the
+messages the FMU logged.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from ctypes import byref
+from typing import Callable, Protocol, Sequence
+
+__all__ = ["Slave", "SlaveError", "FMUSlave", "PythonSlave"]
+
+_STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+class SlaveError(RuntimeError):
+    """A slave refused or failed a call."""
+
+    def __init__(self, component: str, time: float, status: str, message: str):
+        self.component, self.time, self.status, self.message = component, time, status, message
+        super().__init__(f"{component} at t = {time:.6g} s: {status}: {message}")
+
+
+class Slave(Protocol):
+    """What the algorithm needs from a component."""
+
+    name: str
+
+    def variables(self) -> dict[str, tuple[str, str]]:
+        """name -> (causality, type)."""
+
+    def refs(self, names: Sequence[str]):
+        """An opaque handle for reading or writing these Real variables at once."""
+
+    def setup(self, start_time: float) -> None: ...
+    def enter_initialization(self) -> None: ...
+    def exit_initialization(self) -> None: ...
+    def set_parameters(self, values: dict) -> None: ...
+    def set_reals(self, refs, values: Sequence[float]) -> None: ...
+    def get_reals(self, refs) -> list[float]: ...
+    def step(self, t: float, h: float) -> None: ...
+    def close(self) -> None: ...
+
+
+class FMUSlave:
+    """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and every
+    message kept (the last ones go into a :class:`SlaveError`)."""
+
+    def __init__(self, name: str, fmu_path, logging: bool = True):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
+                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        self.name = name
+        self.messages: list[tuple[str, str]] = []
+        self._dir = tempfile.mkdtemp(prefix=f"crane-cosim-{name}-")
+        extract(str(fmu_path), unzipdir=self._dir)
+        self.md = read_model_description(self._dir)
+        self._vars = {v.name: v for v in self.md.modelVariables}
+
+        def logger(env, instance, status, category, message):
+            self.messages.append((_STATUS.get(status, str(status)),
+                                  (message or b"").decode(errors="replace")))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(cb))
+        self._keep = (cb, logger)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self._t = 0.0
+        self._alive = False
+        self._call("instantiate", lambda: self.fmu.instantiate(callbacks=cb,
+                                                              loggingOn=logging))
+        self._alive = True
+
+    # -- errors ------------------------------------------------------------------------
+    def _call(self, what: str, fn: Callable):
+        n = len(self.messages)
+        try:
+            return fn()
+        except Exception as e:  # noqa: BLE001 - FMICallException, or fmpy's load errors
+            if hasattr(e, "status"):
+                self._fail(what, e, n)
+            raise SlaveError(self.name, self._t, "error", f"{what}: {e}") from None
+
+    def _explain(self, what: str, since: int) -> str:
+        new = [m for s, m in self.messages[since:] if s != "ok"]
+        return f"{what} failed" + (": " + " | ".join(new[-3:]) if new else
+                                   " (the FMU logged no reason)")
+
+    # -- variables ---------------------------------------------------------------------
+    def variables(self) -> dict[str, tuple[str, str]]:
+        return {n: (v.causality, v.type) for n, v in self._vars.items()}
+
+    def _var(self, name: str):
+        try:
+            return self._vars[name]
+        except KeyError:
+            raise KeyError(f"{self.name} has no variable {name!r}; valid: "
+                           f"{sorted(self._vars)}") from None
+
+    def refs(self, names: Sequence[str]):
+        vrs = []
+        for n in names:
+            v = self._var(n)
+            if v.type != "Real":
+                raise TypeError(f"{self.name}.{n} is {v.type}, not Real")
+            vrs.append(v.valueReference)
+        return vrs
+
+    # -- lifecycle ---------------------------------------------------------------------
+    def setup(self, start_time: float) -> None:
+        self._t = start_time
+        self._call("setup experiment", lambda: self.fmu.setupExperiment(startTime=start_time))
+
+    def enter_initialization(self) -> None:
+        self._call("enter initialization", self.fmu.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._call("exit initialization", self.fmu.exitInitializationMode)
+
+    def set_parameters(self, values: dict) -> None:
+        for name, value in values.items():
+            v = self._var(name)
+            if v.type == "Real":
+                self._call(f"set {name}", lambda: self.fmu.setReal([v.valueReference],
+                                                                   [float(value)]))
+            elif v.type == "Integer":
+                self._call(f"set {name}", lambda: self.fmu.setInteger([v.valueReference],
+                                                                      [int(value)]))
+            elif v.type == "Boolean":
+                self._call(f"set {name}", lambda: self.fmu.setBoolean([v.valueReference],
+                                                                      [bool(value)]))
+            else:
+                self._call(f"set {name}", lambda: self.fmu.setString([v.valueReference],
+                                                                     [str(value)]))
+
+    # the hot path: no closures, the exception turned into a SlaveError only on failure
+    def set_reals(self, refs, values: Sequence[float]) -> None:
+        n = len(self.messages)
+        try:
+            self.fmu.setReal(refs, values)
+        except Exception as e:  # noqa: BLE001
+            self._fail("set inputs", e, n)
+
+    def get_reals(self, refs) -> list[float]:
+        n = len(self.messages)
+        try:
+            return self.fmu.getReal(refs)
+        except Exception as e:  # noqa: BLE001
+            self._fail("get outputs", e, n)
+
+    def step(self, t: float, h: float) -> None:
+        self._t = t
+        n = len(self.messages)
+        try:
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"step from t = {t:.6g} s by {h:g} s", e, n)
+
+    def _fail(self, what: str, exc: Exception, since: int):
+        status = _STATUS.get(getattr(exc, "status", None), "error")
+        raise SlaveError(self.name, self._t, status, self._explain(what, since)) from None
+
+    def close(self) -> None:
+        """Terminate (if possible) and free the instance, then delete its files."""
+        if self._alive:
+            self._alive = False
+            try:
+                self.fmu.terminate()
+            except Exception:  # noqa: BLE001 - a refused FMU may not terminate cleanly
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+class PythonSlave:
+    """A slave made of Python callables, for tests and for components without an FMU.
+
+    ``step(t, h, inputs: dict) -> outputs: dict`` advances it; ``outputs0(inputs, params)``
+    gives the outputs at initialisation. Raise ``SlaveError`` or return None to refuse.
+    """
+
+    def __init__(self, name, inputs: dict, outputs: dict, step, outputs0=None, params=None):
+        self.name = name
+        self._in = dict(inputs)
+        self._out = dict(outputs)
+        self._params = dict(params or {})
+        self._step = step
+        self._outputs0 = outputs0
+        self._names = list(self._in) + list(self._out)
+        self.t = 0.0
+
+    def variables(self):
+        return {**{n: ("input", "Real") for n in self._in},
+                **{n: ("output", "Real") for n in self._out},
+                **{n: ("parameter", "Real") for n in self._params}}
+
+    def refs(self, names):
+        for n in names:
+            if n not in self._in and n not in self._out:
+                raise KeyError(f"{self.name} has no variable {n!r}")
+        return list(names)
+
+    def setup(self, start_time):
+        self.t = start_time
+
+    def enter_initialization(self):
+        pass
+
+    def exit_initialization(self):
+        if self._outputs0:
+            self._out.update(self._outputs0(dict(self._in), dict(self._params)))
+
+    def set_parameters(self, values):
+        self._params.update(values)
+
+    def set_reals(self, refs, values):
+        for n, v in zip(refs, values):
+            if n in self._in:
+                self._in[n] = v
+            else:
+                self._out[n] = v
+
+    def get_reals(self, refs):
+        return [self._in[n] if n in self._in else self._out[n] for n in refs]
+
+    def step(self, t, h):
+        out = self._step(t, h, dict(self._in))
+        if out is None or any(not math.isfinite(v) for v in out.values()):
+            raise SlaveError(self.name, t, "discard", "the step was refused")
+        self._out.update(out)
+        self.t = t + h
+
+    def close(self):
+        pass

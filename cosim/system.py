@@ -1,0 +1,157 @@
+"""The coupled system as described by an SSP package (``.ssp`` zip or an unpacked folder).
+
+:func:`load_system` reads ``SystemStructure.ssd`` with fmpy's SSP reader (which validates it
+against the SSP 1.0 schemas) and the parameter sets ``resources/*.ssv`` (SSP parameter
+values; a component's binding ``prefix`` says which values are its own, ``crane.`` for
+``crane``). What is read:
+
+* components: instance name, FMU file, declared connectors with their kind;
+* connections ``(from component, output) -> (to component, input)``;
+* parameter sets by name: ``{set: {component: {variable: value}}}``; the one the SSD binds by
+  default is :attr:`System.default_parameter_set`;
+* the default experiment: start and stop time, and the OSP fixed-step base step.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["System", "Component", "Connection", "load_system", "read_parameter_set"]
+
+_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+
+
+@dataclass
+class Component:
+    name: str
+    fmu: Path
+    connectors: dict[str, str]          # connector name -> "input" | "output" | ...
+    prefix: str                          # parameter-name prefix of its bindings
+
+
+@dataclass(frozen=True)
+class Connection:
+    source: str
+    output: str
+    target: str
+    input: str
+
+
+@dataclass
+class System:
+    name: str
+    root: Path                                        # folder with SystemStructure.ssd
+    components: dict[str, Component]
+    connections: list[Connection]
+    parameter_sets: dict[str, dict[str, dict[str, object]]]
+    default_parameter_set: str | None
+    start_time: float = 0.0
+    stop_time: float | None = None
+    base_step: float | None = None
+    _tmp: str | None = field(default=None, repr=False)
+
+    def close(self) -> None:
+        """Remove the folder a ``.ssp`` zip was unpacked into."""
+        if self._tmp:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def parameters(self, name: str | None) -> dict[str, dict[str, object]]:
+        """The parameter set ``name`` (None: the default one); unknown names raise
+        ``KeyError`` listing the valid ones."""
+        key = self.default_parameter_set if name is None else name
+        if key not in self.parameter_sets:
+            raise KeyError(f"unknown parameter set {name!r}; valid: "
+                           f"{sorted(self.parameter_sets)}")
+        return self.parameter_sets[key]
+
+
+def read_parameter_set(path: Path) -> tuple[str, dict[str, object]]:
+    """``(name, {parameter: value})`` of an SSP parameter-values file (Real, Integer,
+    Boolean, String values)."""
+    root = ET.parse(path).getroot()
+    values: dict[str, object] = {}
+    for p in root.iterfind("ssv:Parameters/ssv:Parameter", _NS):
+        (typed,) = list(p)
+        kind = typed.tag.split("}")[1]
+        raw = typed.get("value")
+        values[p.get("name")] = {"Real": float, "Integer": int,
+                                 "Boolean": lambda s: s.lower() in ("true", "1"),
+                                 "String": str}[kind](raw)
+    return root.get("name") or path.stem, values
+
+
+def load_system(path: str | Path) -> System:
+    """Read an SSP package (a ``.ssp`` zip or a folder holding ``SystemStructure.ssd``)."""
+    path = Path(path)
+    tmp = None
+    if path.is_file():
+        if not zipfile.is_zipfile(path):
+            raise ValueError(f"{path} is neither an SSP zip nor a folder")
+        from fmpy.ssp.ssd import read_ssd
+
+        read_ssd(str(path))                           # schema validation
+        tmp = tempfile.mkdtemp(prefix="crane-cosim-ssp-")
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp)
+        root = Path(tmp)
+    else:
+        root = path
+    ssd_file = root / "SystemStructure.ssd"
+    if not ssd_file.exists():
+        raise FileNotFoundError(f"no SystemStructure.ssd in {path}")
+    ssd = ET.parse(ssd_file).getroot()
+    system_el = ssd.find("ssd:System", _NS)
+    components: dict[str, Component] = {}
+    default_set = None
+    for c in system_el.iterfind("ssd:Elements/ssd:Component", _NS):
+        connectors = {k.get("name"): k.get("kind")
+                      for k in c.iterfind("ssd:Connectors/ssd:Connector", _NS)}
+        prefix = f"{c.get('name')}."
+        for b in c.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", _NS):
+            prefix = b.get("prefix", prefix)
+            if b.get("source"):
+                default_set = read_parameter_set(root / b.get("source"))[0]
+        components[c.get("name")] = Component(c.get("name"), root / c.get("source"),
+                                              connectors, prefix)
+    connections = [Connection(c.get("startElement"), c.get("startConnector"),
+                              c.get("endElement"), c.get("endConnector"))
+                   for c in system_el.iterfind("ssd:Connections/ssd:Connection", _NS)]
+    for conn in connections:
+        for comp, var in ((conn.source, conn.output), (conn.target, conn.input)):
+            if comp not in components:
+                raise ValueError(f"connection names unknown component {comp!r}")
+            if var not in components[comp].connectors:
+                raise ValueError(f"connection names undeclared connector {comp}.{var}")
+    sets: dict[str, dict[str, dict[str, object]]] = {}
+    for f in sorted((root / "resources").glob("*.ssv")):
+        name, values = read_parameter_set(f)
+        per = {c: {} for c in components}
+        for key, value in values.items():
+            for comp in components.values():
+                if key.startswith(comp.prefix):
+                    per[comp.name][key[len(comp.prefix):]] = value
+                    break
+            else:
+                raise ValueError(f"{f.name}: parameter {key!r} belongs to no component "
+                                 f"(prefixes {[c.prefix for c in components.values()]})")
+        sets[name] = per
+    start = stop = step = None
+    de = ssd.find("ssd:DefaultExperiment", _NS)
+    if de is not None:
+        start = float(de.get("startTime", 0.0))
+        stop = float(de.get("stopTime")) if de.get("stopTime") else None
+        fs = de.find(".//osp:FixedStepAlgorithm", _NS)
+        step = float(fs.get("baseStepSize")) if fs is not None else None
+    return System(name=ssd.get("name"), root=root, components=components,
+                  connections=connections, parameter_sets=sets,
+                  default_parameter_set=default_set, start_time=start or 0.0,
+                  stop_time=stop, base_step=step, _tmp=tmp)
