@@ -21,7 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "entry"]
 
 
 def _value(text: str):
@@ -175,5 +175,27 @@ def main(argv=None) -> int:
         return 2
 
 
+def entry() -> None:
+    """Console-script entry: :func:`main`, then leave without interpreter finalization.
+
+    pythonfmu's stock binary finalizes Python from an exit handler of its library and can
+    corrupt the heap while the interpreter shuts down ("corrupted double-linked list" was
+    seen once after a successful run). Every result is written and every FMU freed by then,
+    so the command flushes its output and ends with ``os._exit`` to keep its exit status
+    honest. (The project's own native FMI layer, a later issue, removes the cause.)
+    """
+    import os
+
+    try:
+        rc = main()
+    except SystemExit as e:
+        rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        if not isinstance(e.code, int) and e.code is not None:
+            print(e.code, file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

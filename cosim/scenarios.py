@@ -17,7 +17,7 @@ class Scenario:
     drives: dict = field(default_factory=dict)   # crane input -> profile word (profiles.py)
     slew_end: float = 0.0                 # s, when the slewing has stopped
     baseline: str | None = None           # scenario the summary compares with (no wind)
-    paper: dict = field(default_factory=dict)    # quantity -> (paper model, ADAMS or None)
+    paper: dict = field(default_factory=dict)    # quantity -> (paper model, ADAMS); None: n/a
 
 
 SCENARIOS = {
@@ -40,7 +40,8 @@ SCENARIOS = {
         paper={"boom-head equilibrium shift under the mean wind [mm]": (-21.0, None),
                "increase of peak swing, luffing plane [deg]": (0.19, None),
                "increase of peak swing, slewing plane [deg]": (0.29, None),
-               "largest wind-induced payload offset [mm]": (385.0, None)}),
+               "static payload offset under the mean wind [mm]": (385.0, None),
+               "largest change of payload position, wind vs no wind [mm]": (None, None)}),
 }
 
 #: (component, variable) pairs recorded by default.

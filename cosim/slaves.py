@@ -204,7 +204,7 @@ class PythonSlave:
         self._params = dict(params or {})
         self._step = step
         self._outputs0 = outputs0
-        self._names = list(self._in) + list(self._out)
+        self._init = False
         self.t = 0.0
 
     def variables(self):
@@ -222,9 +222,13 @@ class PythonSlave:
         self.t = start_time
 
     def enter_initialization(self):
-        pass
+        self._init = True
 
     def exit_initialization(self):
+        self._init = False
+        self._initial_outputs()
+
+    def _initial_outputs(self):
         if self._outputs0:
             self._out.update(self._outputs0(dict(self._in), dict(self._params)))
 
@@ -239,6 +243,8 @@ class PythonSlave:
                 self._out[n] = v
 
     def get_reals(self, refs):
+        if self._init:                       # like our FMUs: outputs follow what was set
+            self._initial_outputs()
         return [self._in[n] if n in self._in else self._out[n] for n in refs]
 
     def step(self, t, h):

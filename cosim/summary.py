@@ -31,13 +31,16 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
             L = float(data["crane.rope.length"][-1])
             span = 2 * 2 * math.pi * math.sqrt(L / 9.81)
             rest = t >= max(sc.slew_end, t[-1] - span)
-            ours = 1e3 * float(np.mean(data["crane.boom.head.deflection.z"][rest]))
+            if np.any(rest):
+                ours = 1e3 * float(np.mean(data["crane.boom.head.deflection.z"][rest]))
         elif q == "peak swing, luffing plane [deg]":
             ours = _peak_deg(data, "crane.payload.swing.x")
         elif q == "peak swing, slewing plane [deg]":
             ours = _peak_deg(data, "crane.payload.swing.y")
         elif q.startswith("boom-head equilibrium shift") and parameters:
-            ours = 1e3 * static_wind_shift(parameters)
+            ours = 1e3 * static_wind_response(parameters)[0]
+        elif q.startswith("static payload offset under the mean wind") and parameters:
+            ours = 1e3 * static_wind_response(parameters)[1]
         elif baseline is not None and len(baseline["time"]) == len(t):
             if q == "increase of peak swing, luffing plane [deg]":
                 ours = _peak_deg(data, "crane.payload.swing.x") - \
@@ -45,7 +48,7 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
             elif q == "increase of peak swing, slewing plane [deg]":
                 ours = _peak_deg(data, "crane.payload.swing.y") - \
                     _peak_deg(baseline, "crane.payload.swing.y")
-            elif q == "largest wind-induced payload offset [mm]":
+            elif q == "largest change of payload position, wind vs no wind [mm]":
                 dx = data["crane.payload.pos.x"] - baseline["crane.payload.pos.x"]
                 dy = data["crane.payload.pos.y"] - baseline["crane.payload.pos.y"]
                 ours = 1e3 * float(np.max(np.hypot(dx, dy)))
@@ -53,10 +56,11 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
     return rows
 
 
-def static_wind_shift(parameters: dict) -> float:
-    """uz under the mean wind of ``parameters`` minus uz without it (m), at the start slew
-    angle: the static part of the paper's 'equilibrium shifted downward'. The mean speed at
-    each body is the wind model's profile at the body's static height."""
+def static_wind_response(parameters: dict) -> tuple[float, float]:
+    """``(uz shift, payload offset)`` in m of the static equilibrium under the mean wind of
+    ``parameters`` against none, at the start slew angle: the static part of the paper's
+    'equilibrium shifted downward' and of its payload offset. The mean speed at each body is
+    the wind model's profile at the body's static height."""
     from crane_fmu import CraneParameters, static_equilibrium
     from crane_fmu.interface import SOLVER_DEFAULTS
     from wind_fmu import WindParameters, profile_speed
@@ -72,7 +76,10 @@ def static_wind_shift(parameters: dict) -> float:
     vp = profile_speed(z_pay, w.mean_speed, w.reference_height, w.profile_exponent)
     c, s = math.cos(w.mean_direction), math.sin(w.mean_direction)
     wind = (vh * c, vh * s, vp * c, vp * s)
-    return static_equilibrium(p, wind=wind)[2] - x0[2]
+    xw = static_equilibrium(p, wind=wind)
+    L = p.rope_length_start + xw[3]
+    lean = L * math.sqrt(1.0 - (math.cos(xw[4]) * math.cos(xw[5])) ** 2)
+    return xw[2] - x0[2], lean
 
 
 def format_summary(sc: Scenario, rows: list[tuple], note: str = "") -> str:
@@ -82,7 +89,8 @@ def format_summary(sc: Scenario, rows: list[tuple], note: str = "") -> str:
     for q, ours, paper, adams in rows:
         o = "n/a" if ours != ours else f"{ours:.2f}"
         a = "" if adams is None else f"{adams:.2f}"
-        out.append(f"  {q:<{w}}  {o:>11}  {paper:>8.2f}  {a:>8}")
+        pp = "" if paper is None else f"{paper:.2f}"
+        out.append(f"  {q:<{w}}  {o:>11}  {pp:>8}  {a:>8}")
     if note:
         out.append(f"  {note}")
     return "\n".join(out)
