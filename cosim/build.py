@@ -14,9 +14,9 @@ For each FMU (``Crane.fmu`` from ``crane_fmu/``, ``Wind.fmu`` from ``wind_fmu/``
    load it, initialise it and take a step.
 
 Then it packs ``CraneWind.ssp``: ``ssp/SystemStructure.ssd`` at the root, the FMUs and the
-parameter sets ``ssp/*.ssv`` under ``resources/``, and checks that it validates against the
-SSP 1.0 schemas (``fmpy.ssp.ssd.read_ssd``), that every connector and parameter names a
-variable of its FMU with the right causality, and that libcosim loads it.
+parameter files ``ssp/<set>.<component>.ssv`` under ``resources/``, and checks that it
+validates against the SSP 1.0 schemas (``fmpy.ssp.ssd.read_ssd``), that every connector and
+parameter names a variable of its FMU with the right causality, and that libcosim loads it.
 
 Run it as its own process: pythonfmu imports the slave module into the building process,
 and an FMU loaded later in that process would run that copy, not the bundled one.

@@ -12,7 +12,7 @@ __all__ = ["Scenario", "SCENARIOS", "get_scenario", "DEFAULT_RECORD"]
 class Scenario:
     name: str
     description: str
-    parameter_set: str                    # name of an .ssv in the SSP
+    parameter_set: str                    # a parameter set of the SSP (<set>.<component>.ssv)
     stop_time: float                      # s
     drives: dict = field(default_factory=dict)   # crane input -> profile word (profiles.py)
     slew_end: float = 0.0                 # s, when the slewing has stopped

@@ -1,14 +1,15 @@
 """The coupled system as described by an SSP package (``.ssp`` zip or an unpacked folder).
 
 :func:`load_system` reads ``SystemStructure.ssd`` with fmpy's SSP reader (which validates it
-against the SSP 1.0 schemas) and the parameter sets ``resources/*.ssv`` (SSP parameter
-values; a component's binding ``prefix`` says which values are its own, ``crane.`` for
-``crane``). What is read:
+against the SSP 1.0 schemas) and the parameter files ``resources/*.ssv``. What is read:
 
 * components: instance name, FMU file, declared connectors with their kind;
 * connections ``(from component, output) -> (to component, input)``;
-* parameter sets by name: ``{set: {component: {variable: value}}}``; the one the SSD binds by
-  default is :attr:`System.default_parameter_set`;
+* parameter sets by name: ``{set: {component: {variable: value}}}``, from the files
+  ``resources/<set>.<component>.ssv`` (one per component, bare variable names, as a
+  component's ParameterBinding reads them; SSP tools such as libcosim apply the default
+  binding as it is); the set the SSD binds by default is
+  :attr:`System.default_parameter_set`;
 * the default experiment: start and stop time, and the OSP fixed-step base step.
 """
 
@@ -34,7 +35,6 @@ class Component:
     name: str
     fmu: Path
     connectors: dict[str, str]          # connector name -> "input" | "output" | ...
-    prefix: str                          # parameter-name prefix of its bindings
 
 
 @dataclass(frozen=True)
@@ -115,13 +115,14 @@ def load_system(path: str | Path) -> System:
     for c in system_el.iterfind("ssd:Elements/ssd:Component", _NS):
         connectors = {k.get("name"): k.get("kind")
                       for k in c.iterfind("ssd:Connectors/ssd:Connector", _NS)}
-        prefix = f"{c.get('name')}."
         for b in c.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", _NS):
-            prefix = b.get("prefix", prefix)
+            if b.get("prefix"):
+                raise ValueError(f"component {c.get('name')}: binding prefixes are not "
+                                 "supported (bind a component's own parameter file)")
             if b.get("source"):
                 default_set = read_parameter_set(root / b.get("source"))[0]
         components[c.get("name")] = Component(c.get("name"), root / c.get("source"),
-                                              connectors, prefix)
+                                              connectors)
     connections = [Connection(c.get("startElement"), c.get("startConnector"),
                               c.get("endElement"), c.get("endConnector"))
                    for c in system_el.iterfind("ssd:Connections/ssd:Connection", _NS)]
@@ -133,17 +134,14 @@ def load_system(path: str | Path) -> System:
                 raise ValueError(f"connection names undeclared connector {comp}.{var}")
     sets: dict[str, dict[str, dict[str, object]]] = {}
     for f in sorted((root / "resources").glob("*.ssv")):
+        stem, _, comp = f.stem.rpartition(".")
+        if comp not in components:
+            raise ValueError(f"{f.name}: parameter files are named <set>.<component>.ssv with "
+                             f"a component of {sorted(components)}")
         name, values = read_parameter_set(f)
-        per = {c: {} for c in components}
-        for key, value in values.items():
-            for comp in components.values():
-                if key.startswith(comp.prefix):
-                    per[comp.name][key[len(comp.prefix):]] = value
-                    break
-            else:
-                raise ValueError(f"{f.name}: parameter {key!r} belongs to no component "
-                                 f"(prefixes {[c.prefix for c in components.values()]})")
-        sets[name] = per
+        if name != stem:
+            raise ValueError(f"{f.name}: its ParameterSet is named {name!r}, not {stem!r}")
+        sets.setdefault(name, {c: {} for c in components})[comp] = values
     start = stop = step = None
     de = ssd.find("ssd:DefaultExperiment", _NS)
     if de is not None:
