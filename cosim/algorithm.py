@@ -127,13 +127,16 @@ class FixedStepJacobi:
             refs = self.slaves[src].refs([o for o, _, _ in items])
             self._out.append((self.slaves[src], refs, [(t, s) for _, t, s in items]))
         self._obs = []
+        plans = {}
         for obs, every, cols in self.observers:
-            groups: dict[str, list] = {}
-            for i, (s, v) in enumerate(cols):
-                groups.setdefault(s, []).append((i, v))
-            plan = [(self.slaves[s], self.slaves[s].refs([v for _, v in g]), [i for i, _ in g])
-                    for s, g in groups.items()]
-            self._obs.append((obs, every, plan, [f"{s}.{v}" for s, v in cols]))
+            key = tuple(cols)
+            if key not in plans:
+                groups: dict[str, list] = {}
+                for i, (s, v) in enumerate(cols):
+                    groups.setdefault(s, []).append((i, v))
+                plans[key] = [(self.slaves[s], self.slaves[s].refs([v for _, v in g]),
+                               [i for i, _ in g]) for s, g in groups.items()]
+            self._obs.append((obs, every, plans[key], [f"{s}.{v}" for s, v in cols]))
 
     def _transfer(self) -> bool:
         """Move every connected output to its input buffer; True if a value changed."""
@@ -158,13 +161,18 @@ class FixedStepJacobi:
                 self._in_buf[s][slot] = v
 
     def _observe(self, t):
+        rows = {}                      # observers of the same columns share one read
         for obs, every, plan, cols in self._obs:
             if self.k % every:
                 continue
-            row = [0.0] * len(cols)
-            for slave, refs, idx in plan:
-                for i, v in zip(idx, slave.get_reals(refs)):
-                    row[i] = v
+            key = id(plan)
+            row = rows.get(key)
+            if row is None:
+                row = [0.0] * len(cols)
+                for slave, refs, idx in plan:
+                    for i, v in zip(idx, slave.get_reals(refs)):
+                        row[i] = v
+                rows[key] = row
             obs.sample(t, row)
 
     def initialize(self, parameters: dict[str, dict] | None = None) -> None:

@@ -48,6 +48,18 @@ class Slave(Protocol):
     def close(self) -> None: ...
 
 
+class _Refs:
+    __slots__ = ("vrs", "n", "values")
+
+    def __init__(self, vrs, n, values):
+        self.vrs, self.n, self.values = vrs, n, values
+
+
+class _Status(Exception):
+    def __init__(self, status):
+        self.status = status
+
+
 class FMUSlave:
     """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and every
     message kept (the last ones go into a :class:`SlaveError`)."""
@@ -85,6 +97,10 @@ class FMUSlave:
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=cb,
                                                               loggingOn=logging))
         self._alive = True
+        self._c = self.fmu.component
+        fns = self.fmu._functions
+        self._set_real, self._get_real = fns["fmi2SetReal"], fns["fmi2GetReal"]
+        self._do_step = fns["fmi2DoStep"]
 
     # -- errors ------------------------------------------------------------------------
     def _call(self, what: str, fn: Callable):
@@ -113,13 +129,18 @@ class FMUSlave:
                            f"{sorted(self._vars)}") from None
 
     def refs(self, names: Sequence[str]):
+        """A handle for these Real variables: value references and a value buffer as ctypes
+        arrays, allocated once, so the hot path converts nothing."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
         vrs = []
         for n in names:
             v = self._var(n)
             if v.type != "Real":
                 raise TypeError(f"{self.name}.{n} is {v.type}, not Real")
             vrs.append(v.valueReference)
-        return vrs
+        return _Refs((fmi2ValueReference * len(vrs))(*vrs), len(vrs),
+                     (fmi2Real * len(vrs))())
 
     # -- lifecycle ---------------------------------------------------------------------
     def setup(self, start_time: float) -> None:
@@ -148,28 +169,32 @@ class FMUSlave:
                 self._call(f"set {name}", lambda: self.fmu.setString([v.valueReference],
                                                                      [str(value)]))
 
-    # the hot path: no closures, the exception turned into a SlaveError only on failure
+    # The hot path calls the FMU's C functions directly with the preallocated arrays of a
+    # handle (fmpy's FMU2Slave.setReal/getReal allocate and convert at every call); a status
+    # above warning becomes a SlaveError with the FMU's messages.
     def set_reals(self, refs, values: Sequence[float]) -> None:
         n = len(self.messages)
-        try:
-            self.fmu.setReal(refs, values)
-        except Exception as e:  # noqa: BLE001
-            self._fail("set inputs", e, n)
+        buf = refs.values
+        buf[:] = values
+        if self._set_real(self._c, refs.vrs, refs.n, buf) > 1:
+            self._fail_status("set inputs", self._set_real, n)
 
     def get_reals(self, refs) -> list[float]:
         n = len(self.messages)
-        try:
-            return self.fmu.getReal(refs)
-        except Exception as e:  # noqa: BLE001
-            self._fail("get outputs", e, n)
+        buf = refs.values
+        if self._get_real(self._c, refs.vrs, refs.n, buf) > 1:
+            self._fail_status("get outputs", self._get_real, n)
+        return buf[:]
 
     def step(self, t: float, h: float) -> None:
         self._t = t
         n = len(self.messages)
-        try:
-            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        except Exception as e:  # noqa: BLE001
-            self._fail(f"step from t = {t:.6g} s by {h:g} s", e, n)
+        status = self._do_step(self._c, t, h, 1)
+        if status > 1:
+            self._fail(f"step from t = {t:.6g} s by {h:g} s", _Status(status), n)
+
+    def _fail_status(self, what, fn, since):
+        raise SlaveError(self.name, self._t, "error", self._explain(what, since))
 
     def _fail(self, what: str, exc: Exception, since: int):
         status = _STATUS.get(getattr(exc, "status", None), "error")

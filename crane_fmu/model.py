@@ -291,23 +291,27 @@ def state_problem(x: Sequence[float], u: Sequence[float], c: Constants) -> str |
     :data:`SWING_LIMIT`; luffing angle in (0, 90 deg); boom-head elastic displacement within
     10 % of the boom length (the linear springs are meaningless beyond that).
     """
-    for name, v in zip(STATE_NAMES, x):
-        if not math.isfinite(v):
-            return f"state {name} is not finite ({v!r})"
-    for name, v in zip(INPUT_NAMES, u):
-        if not math.isfinite(v):
-            return f"input {name} is not finite ({v!r})"
+    if not math.isfinite(sum(x) + sum(u)):          # one test on the hot path
+        for name, v in zip(STATE_NAMES, x):
+            if not math.isfinite(v):
+                return f"state {name} is not finite ({v!r})"
+        for name, v in zip(INPUT_NAMES, u):
+            if not math.isfinite(v):
+                return f"input {name} is not finite ({v!r})"
+        return "the state or the inputs overflowed"
     if not u[6] > 0.0:
         return f"rope length l = {u[6]!r} m must stay > 0"
     if not 0.0 < u[3] < 0.5 * math.pi:
         return f"luffing angle beta = {math.degrees(u[3]):.3f} deg left (0, 90) deg"
-    for name, v in (("theta_x", x[4]), ("theta_y", x[5])):
-        if abs(v) > SWING_LIMIT:
-            return (f"payload swing {name} = {math.degrees(v):.2f} deg exceeds the model's "
-                    f"validity limit of {math.degrees(SWING_LIMIT):.0f} deg")
+    if max(abs(x[4]), abs(x[5])) > SWING_LIMIT:
+        for name, v in (("theta_x", x[4]), ("theta_y", x[5])):
+            if abs(v) > SWING_LIMIT:
+                return (f"payload swing {name} = {math.degrees(v):.2f} deg exceeds the model's "
+                        f"validity limit of {math.degrees(SWING_LIMIT):.0f} deg")
     lim = 0.1 * c.lb
-    for name, v in (("ux", x[0]), ("uy", x[1]), ("uz", x[2])):
-        if abs(v) > lim:
-            return (f"boom-head elastic displacement {name} = {v:.3f} m exceeds 10 % of the boom "
-                    f"length ({lim:.1f} m): outside the linear-spring model")
+    if max(abs(x[0]), abs(x[1]), abs(x[2])) > lim:
+        for name, v in (("ux", x[0]), ("uy", x[1]), ("uz", x[2])):
+            if abs(v) > lim:
+                return (f"boom-head elastic displacement {name} = {v:.3f} m exceeds 10 % of the "
+                        f"boom length ({lim:.1f} m): outside the linear-spring model")
     return None

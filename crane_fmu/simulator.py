@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from .drives import QuadraticSegment
 from .equilibrium import static_equilibrium
 from .integrate import FixedStepRK4
 from .model import Constants, derive, outputs, state_problem
@@ -111,35 +110,35 @@ class CraneSimulator:
         Returns None, or a message saying why the step was refused (state unchanged)."""
         if not (H > 0.0 and math.isfinite(H)):
             return f"communication step size {H!r} s must be > 0"
-        for name, v in zip(("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd"), cmd):
-            if not math.isfinite(v):
-                return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
-        for name, v in zip(("wind.head.vel.x", "wind.head.vel.y", "wind.payload.vel.x",
-                            "wind.payload.vel.y"), wind):
-            if not math.isfinite(v):
-                return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
+        c0, c1, c2 = cmd
+        if not math.isfinite(c0 + c1 + c2 + sum(wind)):     # one test on the hot path
+            names = ("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd", "wind.head.vel.x",
+                     "wind.head.vel.y", "wind.payload.vel.x", "wind.payload.vel.y")
+            for name, v in zip(names, (*cmd, *wind)):
+                if not math.isfinite(v):
+                    return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
         al, w, be, bd, l, ld = self.drive
-        acc = [(cmd[0] - w) / H, (cmd[1] - bd) / H, (cmd[2] - ld) / H]
-        segs = [QuadraticSegment(t, al, w, acc[0]), QuadraticSegment(t, be, bd, acc[1]),
-                QuadraticSegment(t, l, ld, acc[2])]
-        end = [s(t + H) for s in segs]
-        be1, l1 = end[1][0], end[2][0]
+        # constant drive accelerations over the step: the rates reach the commands at t + H
+        aa, ab, al_ = (c0 - w) / H, (c1 - bd) / H, (c2 - ld) / H
+        al1 = al + (w + 0.5 * aa * H) * H
+        be1 = be + (bd + 0.5 * ab * H) * H
+        l1 = l + (ld + 0.5 * al_ * H) * H
         if not 0.0 < be1 < 0.5 * math.pi:
             return (f"luffing angle would reach {math.degrees(be1):.3f} deg at t = {t + H:.6g} s,"
                     " outside (0, 90) deg")
         if l1 < ROPE_LENGTH_MIN:
             return (f"rope length would reach {l1:.4g} m at t = {t + H:.6g} s, below "
                     f"{ROPE_LENGTH_MIN} m (hook block at the sheaves)")
-        wl = [float(v) for v in wind]
-        s0, s1, s2 = segs
+        wx, wy, px, py = wind
 
-        def inputs(tt):
-            a = s0(tt); b = s1(tt); c = s2(tt)
-            return [a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], *wl]
+        def inputs(tt):       # the drives as exact quadratics in time, the wind held
+            s = tt - t
+            return [al + (w + 0.5 * aa * s) * s, w + aa * s, aa,
+                    be + (bd + 0.5 * ab * s) * s, bd + ab * s, ab,
+                    l + (ld + 0.5 * al_ * s) * s, ld + al_ * s, al_, wx, wy, px, py]
 
         x = self._rk.advance(self.x, t, H, inputs)
-        u_end = inputs(t + H)
-        u_end[1], u_end[4], u_end[7] = cmd[0], cmd[1], cmd[2]     # exactly the commands
+        u_end = [al1, c0, aa, be1, c1, ab, l1, c2, al_, wx, wy, px, py]   # rates: the commands
         problem = state_problem(x, u_end, self.c)
         if problem:
             return f"at t = {t + H:.6g} s: {problem}"
@@ -150,9 +149,8 @@ class CraneSimulator:
                     f"{self.slack_time_limit:g} s): the payload is falling or bouncing, "
                     "outside the model's validity")
         self.x = x
-        self.drive = [end[0][0], float(cmd[0]), end[1][0], float(cmd[1]), end[2][0],
-                      float(cmd[2])]
-        self.wind = wl
+        self.drive = [al1, c0, be1, c1, l1, c2]
+        self.wind = [wx, wy, px, py]
         self.slack_time = slack_time
         self.time = t + H
         self._update_outputs(u_end, o)
