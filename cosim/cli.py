@@ -180,9 +180,10 @@ def entry() -> None:
 
     pythonfmu's stock binary finalizes Python from an exit handler of its library and can
     corrupt the heap while the interpreter shuts down ("corrupted double-linked list" was
-    seen once after a successful run). Every result is written and every FMU freed by then,
-    so the command flushes its output and ends with ``os._exit`` to keep its exit status
-    honest. (The project's own native FMI layer, a later issue, removes the cause.)
+    seen once after a successful run). Our native FMI layer removes the cause, but FMUs built
+    without a C compiler keep the stock binary; every result is written and every FMU freed
+    by then, so the command flushes its output and ends with ``os._exit`` to keep its exit
+    status honest whatever binary the FMUs carry.
     """
     import os
 

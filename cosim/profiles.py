@@ -3,7 +3,7 @@
 A profile is a callable ``rate(t) -> float``. Three kinds, for slew, luffing and hoisting:
 
 * the paper's slew signals (:func:`paper_slew_signal`): a trapezoidal rate with sinusoidal
-  acceleration ramps (exact closed form, :class:`crane_fmu.drives.SmoothRate`);
+  acceleration ramps (exact closed form, :class:`crane_drives.SmoothRate`);
 * constants (:func:`constant`);
 * piecewise-linear tables read from CSV (:func:`csv_profile`), held before the first and
   after the last row.
@@ -31,7 +31,7 @@ import math
 from pathlib import Path
 from typing import Callable
 
-from crane_fmu.drives import PiecewiseLinearRate, SmoothRate
+from crane_drives import PiecewiseLinearRate, SmoothRate
 
 __all__ = ["Profile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
            "PAPER_SIGNALS"]
@@ -46,7 +46,7 @@ PAPER_SIGNALS = {
 
 
 class _Rate:
-    """The rate of a drive profile from :mod:`crane_fmu.drives` (which gives q, q', q'')."""
+    """The rate of a drive profile from :mod:`crane_drives` (which gives q, q', q'')."""
 
     def __init__(self, profile, label: str):
         self.profile, self.label = profile, label

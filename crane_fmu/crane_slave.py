@@ -2,10 +2,11 @@
 
 The only module of ``crane_fmu`` that imports FMI code. Every value lives in ``self._v``
 (index = value reference, see :mod:`crane_fmu.interface`). Refusals: a bad parameter is
-logged at error level in ``exit_initialization_mode`` and refused at the first ``doStep``
-with fmi2Discard (pythonfmu's stock binary can only report a refusal during initialisation
-as fmi2Fatal); a non-finite input or a state leaving the model's validity gives fmi2Discard
-with the reason in the log, the state staying at the last good communication point.
+logged at error level and ``exit_initialization_mode`` returns False (fmi2Error through the
+project's native FMI layer); the refusal also stays recorded, so every ``doStep`` gives
+fmi2Discard (where pythonfmu's stock binary, which ignores that return value, shows it). A
+non-finite input or a state leaving the model's validity gives fmi2Discard with the reason in
+the log, the state staying at the last good communication point.
 """
 
 from pythonfmu import Fmi2Slave
@@ -53,8 +54,14 @@ class Crane(Fmi2Slave):
         fmi.enter_initialization(self, lambda: self._initialize(quiet=True))
 
     def exit_initialization_mode(self):
+        """False when the slave refuses (bad parameters): the project's native FMI layer
+        returns fmi2Error then. pythonfmu's stock binary ignores the value, so the refusal
+        also stays recorded and every step is refused with fmi2Discard."""
         fmi.exit_initialization(self)
-        fmi.guarded(self, "exit_initialization_mode", self._initialize)
+        if fmi.guarded(self, "exit_initialization_mode", self._initialize, failure=False) \
+                is False:
+            self._refusal = self._refusal or "the initialization failed (see the log)"
+        return self._refusal is None
 
     def _initialize(self, quiet=False):
         """Validate and start at the static equilibrium; ``quiet`` (initialization mode, when

@@ -19,7 +19,6 @@ import math
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .model import Constants, evaluate
 
@@ -92,6 +91,8 @@ def simulate_reference(consts: Constants, x0: Sequence[float], inputs: Inputs,
     (e.g. the drives' work), integrated with it. Returns ``(t, X)`` at ``t_eval`` (or at the
     solver's own steps when ``t_eval`` is None); ``X`` has one row per time.
     """
+    from scipy.integrate import solve_ivp  # type: ignore[import-untyped]  # (FMUs never load scipy)
+
     c = consts
     t0, t1 = float(t_span[0]), float(t_span[1])
     cuts = sorted({t0, t1} | {float(b) for b in breakpoints if t0 < b < t1})

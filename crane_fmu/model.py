@@ -291,7 +291,7 @@ def state_problem(x: Sequence[float], u: Sequence[float], c: Constants) -> str |
     :data:`SWING_LIMIT`; luffing angle in (0, 90 deg); boom-head elastic displacement within
     10 % of the boom length (the linear springs are meaningless beyond that).
     """
-    if not math.isfinite(sum(x) + sum(u)):          # one test on the hot path
+    if not math.isfinite(sum(x, 0.0) + sum(u, 0.0)):    # one test on the hot path
         for name, v in zip(STATE_NAMES, x):
             if not math.isfinite(v):
                 return f"state {name} is not finite ({v!r})"

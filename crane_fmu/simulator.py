@@ -60,7 +60,8 @@ class CraneSimulator:
         self.params = params
         self.max_step = max_step
         self.slack_time_limit = slack_time_limit
-        self.c: Constants | None = None
+        self.c: Constants              # set by configure()
+        self._rk: FixedStepRK4
         self.x: list[float] = [0.0] * 12
         self.drive = [0.0] * 6          # alpha, alpha', beta, beta', l, l'
         self.wind = [0.0] * 4
@@ -111,7 +112,7 @@ class CraneSimulator:
         if not (H > 0.0 and math.isfinite(H)):
             return f"communication step size {H!r} s must be > 0"
         c0, c1, c2 = cmd
-        if not math.isfinite(c0 + c1 + c2 + sum(wind)):     # one test on the hot path
+        if not math.isfinite(c0 + c1 + c2 + sum(wind, 0.0)):    # one test on the hot path
             names = ("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd", "wind.head.vel.x",
                      "wind.head.vel.y", "wind.payload.vel.x", "wind.payload.vel.y")
             for name, v in zip(names, (*cmd, *wind)):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import sysconfig
@@ -249,45 +248,35 @@ def test_libcosim_two_cranes_two_winds_in_worker_threads(cosim, fmus):
 # --- C host ------------------------------------------------------------------------------
 
 C_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
-#: how pythonfmu 0.7.0's stock linux64 binary can end a C host *after* fmi2FreeInstance has
-#: returned: at process exit its worker thread runs Py_FinalizeEx, whose garbage collection
-#: (seen: freeing scipy's _uarray functions) trips over a heap that an earlier call has
-#: corrupted once numpy/scipy are imported: SIGABRT ("free(): corrupted unsorted chunks",
-#: rc 134 in a shell) or SIGSEGV in malloc (rc 139). Exit 0 happens too.
-EXIT_CRASHES = {-signal.SIGABRT, -signal.SIGSEGV}
+#: everything the C host gets from its environment: no LD_PRELOAD, no PYTHONHOME, no
+#: PYTHONPATH. The FMU's native FMI layer finds and loads the Python it was built with.
+C_ENV = {"PATH": "/usr/bin:/bin"}
+
+
+def compile_c_host(out_dir: Path) -> Path:
+    """``tests/c_host/fmi2_host.c`` compiled into ``out_dir`` (skips without gcc)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc to compile the C host")
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    exe = out_dir / "fmi2_host"
+    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(C_HOST),
+                        "-ldl"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return exe
 
 
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory):
-    """The compiled C host and the environment it needs to run a pythonfmu FMU."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("no gcc to compile the C host")
+    """The compiled C host and the (empty) environment it runs in."""
     libdir, ldlib = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
-    libpython = Path(libdir or "", ldlib or "")
-    if not (ldlib and ".so" in ldlib and libpython.is_file()):
-        pytest.skip(f"no shared libpython for the C host (LIBDIR/LDLIBRARY = {libpython})")
-    import fmpy
-
-    headers = Path(fmpy.__file__).parent / "c-code"
-    exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(C_HOST),
-                        "-ldl"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    paths = sysconfig.get_paths()
-    env = {
-        "PATH": "/usr/bin:/bin",
-        # the FMU's .so is not linked to libpython: make it globally visible
-        "LD_PRELOAD": str(libpython),
-        # the embedded interpreter's stdlib
-        "PYTHONHOME": sys.base_prefix,
-        # numpy and scipy from this environment (a virtualenv's site-packages is not
-        # known to an interpreter started from the base prefix); the FMU bundles its own
-        # packages, so the repository is not on the path
-        "PYTHONPATH": os.pathsep.join(dict.fromkeys([paths["purelib"], paths["platlib"]])),
-        "PYTHONNOUSERSITE": "1",
-    }
-    return SimpleNamespace(exe=exe, env=env)
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        pytest.skip(f"no shared libpython to run the FMUs in a C host (LIBDIR/LDLIBRARY = "
+                    f"{libdir}/{ldlib})")
+    exe = compile_c_host(tmp_path_factory.mktemp("c_host"))
+    return SimpleNamespace(exe=exe, env=dict(C_ENV))
 
 
 C_CASES = {
@@ -298,7 +287,9 @@ C_CASES = {
 }
 
 
-def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit):
+def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit=False, env=None,
+               extra=(), timeout=120):
+    """Run the C host on the extracted FMU; returns (process, stdout lines, {output: value})."""
     vr = {v.name: v.valueReference for v in md.modelVariables}
     args = [str(c_host.exe), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(n),
             repr(H)]
@@ -309,8 +300,9 @@ def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit):
         args += ["o", str(vr[name])]
     if fast_exit:
         args.append("--quick-exit")
-    r = subprocess.run(args, env=c_host.env, capture_output=True, text=True, timeout=120,
-                       cwd=unzipped)
+    args += list(extra)
+    r = subprocess.run(args, env=c_host.env if env is None else env, capture_output=True,
+                       text=True, timeout=timeout, cwd=unzipped)
     lines = r.stdout.splitlines()
     name_of = {str(vr[name]): name for name in outputs}
     values = {}
@@ -321,40 +313,9 @@ def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit):
     return r, lines, values
 
 
-@pytest.mark.parametrize("fmu", ["Crane", "Wind"])
-def test_c_host_steps_the_fmu_as_fmpy_does(c_host, fmus, tmp_path, fmu):
-    """The extracted FMU loaded by a C program through the FMI 2.0 C API (dlopen,
-    fmi2Instantiate, parameters in initialisation mode, the same inputs set before every
-    step, fmi2DoStep(k * h, h), fmi2GetReal, fmi2Terminate, fmi2FreeInstance) against fmpy
-    doing the same calls: every Real output equal **bitwise**. Same binary, same Python
-    code, same numpy/scipy and the same doubles (``t = k * h`` in both, values passed as
-    ``repr`` and read back with ``atof``, printed with ``%.17g``), so nothing may differ.
-
-    Exit code: pythonfmu's stock binary may crash the process at exit, after
-    fmi2FreeInstance has returned (see ``EXIT_CRASHES``; a known issue until the project's
-    own native layer replaces that binary). So the run must print its last line
-    ``done rc 0`` and end with 0 or one of those crashes; the same run with
-    ``--quick-exit`` (``_exit`` after freeing, which skips Python's finalization) must end
-    with exactly 0 and the same outputs. Any other exit (a load error 2, a failed FMI call
-    3, a crash before the end) fails.
-    TODO once the native layer lands: require exit code 0 without ``--quick-exit``."""
-    n, params, inputs = C_CASES[fmu]
-    unzipped = Path(extract(str(fmus[fmu]), unzipdir=str(tmp_path / fmu)))
-    md = read_model_description(str(unzipped))
-    outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-
-    r, lines, c_out = run_c_host(c_host, unzipped, md, n, params, inputs, outputs, False)
-    report = f"exit {r.returncode}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr[-3000:]}"
-    assert lines and lines[0] == "fmi version 2.0", report
-    assert lines[-1] == "done rc 0", report
-    assert r.returncode == 0 or r.returncode in EXIT_CRASHES, report
-    assert set(c_out) == set(outputs), report
-
-    r2, _, c_out2 = run_c_host(c_host, unzipped, md, n, params, inputs, outputs, True)
-    assert r2.returncode == 0, f"--quick-exit: exit {r2.returncode}\n{r2.stdout}\n{r2.stderr}"
-    assert c_out2 == c_out
-
-    s = Slave(fmus[fmu], name=f"fmpy-{fmu}").init(reals=params)
+def fmpy_reference(path, params, inputs, n):
+    """Every Real output after the C host's scenario, run through fmpy."""
+    s = Slave(path, name="fmpy-reference").init(reals=params)
     try:
         for k in range(n):
             s.set(inputs)
@@ -363,6 +324,36 @@ def test_c_host_steps_the_fmu_as_fmpy_does(c_host, fmus, tmp_path, fmu):
         assert s.errors() == ""
     finally:
         s.close()
+    return ref
+
+
+@pytest.mark.parametrize("fmu", ["Crane", "Wind"])
+def test_c_host_steps_the_fmu_as_fmpy_does(c_host, fmus, tmp_path, fmu):
+    """The extracted FMU loaded by a C program through the FMI 2.0 C API (dlopen,
+    fmi2Instantiate, parameters in initialisation mode, the same inputs set before every
+    step, fmi2DoStep(k * h, h), fmi2GetReal, fmi2Terminate, fmi2FreeInstance, exit) against
+    fmpy doing the same calls: every Real output equal **bitwise**. Same Python code, same
+    numpy/scipy and the same doubles (``t = k * h`` in both, values passed as ``repr`` and
+    read back with ``atof``, printed with ``%.17g``), so nothing may differ.
+
+    The host's environment holds nothing but PATH: no LD_PRELOAD, PYTHONHOME or PYTHONPATH
+    (the FMU's native FMI layer loads the Python recorded at build time), and the process
+    must end with exactly 0 after a normal return from main (no ``_exit``: Python is never
+    finalized, so nothing runs at exit that could crash). Any other exit (a load error 2, a
+    failed FMI call 3, a crash) fails."""
+    n, params, inputs = C_CASES[fmu]
+    unzipped = Path(extract(str(fmus[fmu]), unzipdir=str(tmp_path / fmu)))
+    md = read_model_description(str(unzipped))
+    outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+    r, lines, c_out = run_c_host(c_host, unzipped, md, n, params, inputs, outputs)
+    report = f"exit {r.returncode}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr[-3000:]}"
+    assert lines and lines[0] == "fmi version 2.0", report
+    assert lines[-1] == "done rc 0", report
+    assert r.returncode == 0, report
+    assert set(c_out) == set(outputs), report
+
+    ref = fmpy_reference(fmus[fmu], params, inputs, n)
     assert c_out == {name: ref[name] for name in outputs}
     if fmu == "Crane":                       # the run went somewhere
         assert c_out["slew.angle"] == pytest.approx(SLEW * n * H, rel=0.01)

@@ -219,8 +219,11 @@ def test_garbage_state_bytes_are_refused_without_harm(fmus):
 # --- refusals -----------------------------------------------------------------------------
 
 def test_bad_parameter_is_refused_and_the_process_keeps_working(fmus):
-    s = Slave(fmus["Crane"]).init(reals={"payload.mass": -5.0, "rope.length.start": 0.0})
-    with pytest.raises(FMICallException) as e:
+    s = Slave(fmus["Crane"])
+    with pytest.raises(FMICallException) as e:       # the native FMI layer: at initialisation
+        s.init(reals={"payload.mass": -5.0, "rope.length.start": 0.0})
+    assert e.value.status == 3                                     # fmi2Error
+    with pytest.raises(FMICallException) as e:       # and every step is refused
         s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
     assert e.value.status == 2                                     # fmi2Discard
     log = s.errors()
@@ -235,7 +238,10 @@ def test_bad_parameter_is_refused_and_the_process_keeps_working(fmus):
 
 
 def test_bad_wind_parameter_is_refused(fmus):
-    s = Slave(fmus["Wind"]).init(reals={"mean.speed": -3.0, "turbulence.intensity": -0.1})
+    s = Slave(fmus["Wind"])
+    with pytest.raises(FMICallException) as e:
+        s.init(reals={"mean.speed": -3.0, "turbulence.intensity": -0.1})
+    assert e.value.status == 3                                     # fmi2Error
     with pytest.raises(FMICallException) as e:
         s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
     assert e.value.status == 2

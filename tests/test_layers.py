@@ -90,3 +90,13 @@ def test_readme_variable_tables_match_the_fmus():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert markdown_table(crane) in readme, "run python -m crane_cosim_fmi.table"
     assert markdown_table(wind) in readme, "run python -m crane_cosim_fmi.table"
+
+
+def test_the_master_imports_no_physics_package():
+    """A process that imports crane_fmu makes every Crane.fmu it loads run that copy (one
+    package name per process), so the master must not import it before its FMUs run."""
+    code = ("import sys, cosim, cosim.run, cosim.cli, cosim.profiles, cosim.algorithm\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('crane_fmu', "
+            "'wind_fmu'))\nprint(bad)\nassert not bad, bad")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -2,9 +2,10 @@
 
 The only module of ``wind_fmu`` that imports FMI code. At ``doStep(t, H)`` the model reads
 the heights set at ``t`` and outputs the wind at ``t + H``; the outputs at the start time
-are the wind there. A bad parameter is logged in ``exit_initialization_mode`` and refused at
-the first ``doStep`` with fmi2Discard (pythonfmu's stock binary can only report a refusal
-during initialisation as fmi2Fatal); a non-finite height gives fmi2Discard.
+are the wind there. A bad parameter is logged and ``exit_initialization_mode`` returns False
+(fmi2Error through the project's native FMI layer); the refusal stays recorded, so every
+``doStep`` gives fmi2Discard too (where pythonfmu's stock binary shows it). A non-finite
+height gives fmi2Discard.
 """
 
 import dataclasses
@@ -50,8 +51,14 @@ class Wind(Fmi2Slave):
         fmi.enter_initialization(self, lambda: self._initialize(quiet=True))
 
     def exit_initialization_mode(self):
+        """False when the slave refuses (bad parameters): the project's native FMI layer
+        returns fmi2Error then. pythonfmu's stock binary ignores the value, so the refusal
+        also stays recorded and every step is refused with fmi2Discard."""
         fmi.exit_initialization(self)
-        fmi.guarded(self, "exit_initialization_mode", self._initialize)
+        if fmi.guarded(self, "exit_initialization_mode", self._initialize, failure=False) \
+                is False:
+            self._refusal = self._refusal or "the initialization failed (see the log)"
+        return self._refusal is None
 
     def _initialize(self, quiet=False):
         """Validate and evaluate the wind at the start time; ``quiet`` (initialization mode)

@@ -1,0 +1,460 @@
+/* crane-cosim native FMI layer, part 1 of 2: the loader, installed as
+ * binaries/linux64/<modelIdentifier>.so. Written from the FMI 2.0 standard.
+ *
+ * It has no Python symbols, so any C host can dlopen() it. It exports every function of the
+ * FMI 2.0 Co-Simulation API (and the common ones). fmi2GetTypesPlatform and fmi2GetVersion
+ * are answered here; on the first fmi2Instantiate it
+ *
+ *   1. reads resources/crane_cosim_python.cfg (written by cosim/build.py: the Python version
+ *      the FMU was built with, its libpython, its home and the build environment's
+ *      site-packages; the environment variables below override it);
+ *   2. if the process has no Python (dlsym(RTLD_DEFAULT, "Py_IsInitialized") fails: a C
+ *      host), dlopen()s that libpython with RTLD_NOW | RTLD_GLOBAL, so that the
+ *      implementation and Python's extension modules (numpy, scipy) find its symbols;
+ *      libpython is never a DT_NEEDED of either library;
+ *   3. checks that the process's Python has the major.minor version the FMU was built for;
+ *   4. dlopen()s binaries/linux64/<modelIdentifier>-python.so (RTLD_LOCAL; compiled against
+ *      that Python's headers, not linked to libpython) and calls its boot();
+ *
+ * and then forwards every call to it. Nothing is ever unloaded: the implementation and
+ * Python stay for the life of the process, and Python is never finalized.
+ *
+ * Environment variables (override the recorded values):
+ *   CRANE_COSIM_PYTHON_LIB    path of the libpython to load in a C host
+ *   CRANE_COSIM_PYTHON_HOME   Python home (the base installation's sys.prefix)
+ *   CRANE_COSIM_PYTHON_PATH   ':'-separated site directories (replace the recorded ones)
+ *
+ * Failures to find or load Python are logged through the host's logger at fmi2Error and
+ * fmi2Instantiate returns NULL.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "fmi2Functions.h"
+#include "ccn_api.h"
+
+/* messages and paths are cut at their buffer sizes on purpose */
+#pragma GCC diagnostic ignored "-Wformat-truncation"
+
+#define MAX_SITE_DIRS 16
+#define ERRLEN 4096
+
+typedef struct {
+    char version[32];
+    char libpython[PATH_MAX];
+    char home[PATH_MAX];
+    char guid[128];
+    char *site_dirs[MAX_SITE_DIRS];
+    size_t n_site_dirs;
+} config;
+
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api, g_guid */
+static const ccn_api *g_api;        /* set once the implementation has booted */
+static char g_guid[128];            /* recorded GUID, "" if none */
+
+static void anchor(void) {}
+
+static void report(const fmi2CallbackFunctions *cb, fmi2String instance, const char *fmt, ...)
+{
+    char msg[ERRLEN];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (cb && cb->logger)
+        cb->logger(cb->componentEnvironment, instance ? instance : "?", fmi2Error,
+                   "logStatusError", "%s", msg);
+    else
+        fprintf(stderr, "[%s] %s\n", instance ? instance : "?", msg);
+}
+
+static int is_file(const char *p)
+{
+    struct stat st;
+    return p && *p && stat(p, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/* the folder of this library and its model identifier (file name without ".so") */
+static int locate_self(char *dir, size_t ndir, char *id, size_t nid)
+{
+    Dl_info info;
+    char real[PATH_MAX];
+    if (!dladdr((void *)&anchor, &info) || !info.dli_fname)
+        return -1;
+    if (!realpath(info.dli_fname, real))
+        snprintf(real, sizeof real, "%s", info.dli_fname);
+    char *slash = strrchr(real, '/');
+    const char *base = slash ? slash + 1 : real;
+    size_t len = strlen(base);
+    if (len < 4 || strcmp(base + len - 3, ".so") != 0 || len - 3 >= nid)
+        return -1;
+    memcpy(id, base, len - 3);
+    id[len - 3] = '\0';
+    if (slash) {
+        *slash = '\0';
+        snprintf(dir, ndir, "%s", real);
+    } else {
+        snprintf(dir, ndir, ".");
+    }
+    return 0;
+}
+
+static int hexval(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* a file URI ("file:///p", "file://localhost/p", "file:/p") or a plain absolute path to a
+ * path without trailing slash; -1 if it is neither */
+static int uri_to_path(const char *uri, char *out, size_t n)
+{
+    const char *p = uri;
+    if (!uri || !*uri) return -1;
+    if (strncmp(p, "file:", 5) == 0) {
+        p += 5;
+        if (strncmp(p, "//", 2) == 0) {
+            p += 2;
+            if (*p != '/') {                         /* authority: only localhost */
+                if (strncmp(p, "localhost/", 10) != 0) return -1;
+                p += 9;
+            }
+        }
+    }
+    if (*p != '/') return -1;
+    size_t k = 0;
+    for (; *p && k + 1 < n; p++) {
+        if (*p == '%' && hexval(p[1]) >= 0 && hexval(p[2]) >= 0) {
+            out[k++] = (char)(hexval(p[1]) * 16 + hexval(p[2]));
+            p += 2;
+        } else {
+            out[k++] = *p;
+        }
+    }
+    if (*p) return -1;                               /* too long */
+    while (k > 1 && out[k - 1] == '/') k--;
+    out[k] = '\0';
+    return 0;
+}
+
+static void free_config(config *cfg)
+{
+    for (size_t i = 0; i < cfg->n_site_dirs; i++) free(cfg->site_dirs[i]);
+    cfg->n_site_dirs = 0;
+}
+
+static void add_site_dir(config *cfg, const char *d, size_t len)
+{
+    if (len == 0 || cfg->n_site_dirs >= MAX_SITE_DIRS) return;
+    char *s = malloc(len + 1);
+    if (!s) return;
+    memcpy(s, d, len);
+    s[len] = '\0';
+    cfg->site_dirs[cfg->n_site_dirs++] = s;
+}
+
+/* key=value lines; '#' starts a comment line; "site=" may repeat */
+static int read_config(const char *path, config *cfg, char *err, size_t n)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        snprintf(err, n, "cannot read %s (%s): the FMU's native FMI layer records there which "
+                 "Python the FMU was built with", path, strerror(errno));
+        return -1;
+    }
+    char line[PATH_MAX + 64];
+    while (fgets(line, sizeof line, f)) {
+        size_t len = strcspn(line, "\r\n");
+        line[len] = '\0';
+        if (line[0] == '#' || line[0] == '\0') continue;
+        char *eq = strchr(line, '=');
+        if (!eq) continue;
+        *eq = '\0';
+        const char *key = line, *val = eq + 1;
+        if (!strcmp(key, "version")) snprintf(cfg->version, sizeof cfg->version, "%s", val);
+        else if (!strcmp(key, "libpython")) snprintf(cfg->libpython, sizeof cfg->libpython, "%s", val);
+        else if (!strcmp(key, "home")) snprintf(cfg->home, sizeof cfg->home, "%s", val);
+        else if (!strcmp(key, "guid")) snprintf(cfg->guid, sizeof cfg->guid, "%s", val);
+        else if (!strcmp(key, "site")) add_site_dir(cfg, val, strlen(val));
+    }
+    fclose(f);
+    if (!cfg->version[0]) {
+        snprintf(err, n, "%s names no Python version", path);
+        return -1;
+    }
+    return 0;
+}
+
+static void apply_environment(config *cfg)
+{
+    const char *v;
+    if ((v = getenv("CRANE_COSIM_PYTHON_LIB")) && *v)
+        snprintf(cfg->libpython, sizeof cfg->libpython, "%s", v);
+    if ((v = getenv("CRANE_COSIM_PYTHON_HOME")) && *v)
+        snprintf(cfg->home, sizeof cfg->home, "%s", v);
+    if ((v = getenv("CRANE_COSIM_PYTHON_PATH")) && *v) {
+        free_config(cfg);
+        while (*v) {
+            size_t len = strcspn(v, ":");
+            add_site_dir(cfg, v, len);
+            v += len;
+            if (*v == ':') v++;
+        }
+    }
+}
+
+/* "3.11" of "3.11.7 (main, ...)" */
+static void major_minor(const char *full, char *out, size_t n)
+{
+    size_t k = 0;
+    int dots = 0;
+    for (; full && full[k] && k + 1 < n; k++) {
+        if (full[k] == '.' && ++dots == 2) break;
+        if (full[k] != '.' && (full[k] < '0' || full[k] > '9')) break;
+    }
+    memcpy(out, full ? full : "", k);
+    out[k] = '\0';
+}
+
+/* 1 initialized, 0 loaded but not initialized, -1 no Python in the process */
+static int python_state(void)
+{
+    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    return initialized ? (initialized() ? 1 : 0) : -1;
+}
+
+/* Load libpython if needed, check its version, load and boot the implementation; the
+ * recorded GUID goes to guid. Callable from several threads at once: when this process's
+ * Python is not initialized yet (a C host), the whole sequence runs under an flock() of the
+ * libpython file, which also serializes the other FMUs' copies of this code (each FMU has
+ * its own loader and implementation, and only one of them may initialize Python). */
+static const ccn_api *load_implementation(const char *resources, char *guid, size_t nguid,
+                                          char *err, size_t n)
+{
+    char bindir[PATH_MAX], id[256], path[PATH_MAX + 300];
+    config cfg;
+    memset(&cfg, 0, sizeof cfg);
+    if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
+        snprintf(err, n, "the FMU's native FMI layer cannot locate its own library file");
+        return NULL;
+    }
+    snprintf(path, sizeof path, "%s/%s", resources, CCN_CONFIG_FILE);
+    if (read_config(path, &cfg, err, n) != 0)
+        return NULL;
+    apply_environment(&cfg);
+    const ccn_api *api = NULL;
+    char libpython_used[PATH_MAX] = "";
+    int lock = -1;
+
+    if (python_state() != 1 && cfg.libpython[0]) {
+        lock = open(cfg.libpython, O_RDONLY | O_CLOEXEC);
+        if (lock >= 0) flock(lock, LOCK_EX);
+    }
+    if (python_state() == -1) {                              /* no Python in this process */
+        if (!cfg.libpython[0]) {
+            snprintf(err, n, "the process has no Python and none is recorded for this FMU "
+                     "(built with Python %s, which has no shared libpython): set "
+                     "CRANE_COSIM_PYTHON_LIB to a libpython%s.so", cfg.version, cfg.version);
+            goto out;
+        }
+        if (!dlopen(cfg.libpython, RTLD_NOW | RTLD_GLOBAL)) {
+            const char *e = dlerror();
+            snprintf(err, n, "cannot load the Python library '%s' (%s). This FMU runs its "
+                     "model in Python %s (built with home '%s'); install that Python or set "
+                     "CRANE_COSIM_PYTHON_LIB to its libpython%s.so (and "
+                     "CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)",
+                     cfg.libpython, e ? e : "unknown error", cfg.version, cfg.home,
+                     cfg.version);
+            goto out;
+        }
+        snprintf(libpython_used, sizeof libpython_used, "%s", cfg.libpython);
+    }
+    const char *(*get_version)(void) =
+        (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    char running[32];
+    major_minor(get_version ? get_version() : "", running, sizeof running);
+    if (strcmp(running, cfg.version) != 0) {
+        snprintf(err, n, "this FMU was built for Python %s but the process runs Python %s%s%s",
+                 cfg.version, running[0] ? running : "(unknown)",
+                 libpython_used[0] ? ", loaded from " : "", libpython_used);
+        goto out;
+    }
+    snprintf(path, sizeof path, "%s/%s%s", bindir, id, CCN_IMPL_SUFFIX);
+    if (!is_file(path))                       /* the host copied the loader elsewhere */
+        snprintf(path, sizeof path, "%s/../binaries/linux64/%s%s", resources, id,
+                 CCN_IMPL_SUFFIX);
+    void *impl = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!impl) {
+        const char *e = dlerror();
+        snprintf(err, n, "cannot load the FMU's Python layer %s: %s", path,
+                 e ? e : "unknown error");
+        goto out;
+    }
+    const ccn_api *candidate = (const ccn_api *)dlsym(impl, CCN_API_SYMBOL);
+    if (!candidate || candidate->api_version != CCN_API_VERSION) {
+        snprintf(err, n, "%s is not this FMU's Python layer (no %s version %d)", path,
+                 CCN_API_SYMBOL, CCN_API_VERSION);
+        goto out;
+    }
+    ccn_boot_config boot = {cfg.home, (const char *const *)cfg.site_dirs, cfg.n_site_dirs,
+                            libpython_used};
+    if (candidate->boot(&boot, err, n) != 0)
+        goto out;
+    snprintf(guid, nguid, "%s", cfg.guid);
+    api = candidate;
+out:
+    if (lock >= 0) {
+        flock(lock, LOCK_UN);
+        close(lock);
+    }
+    free_config(&cfg);
+    return api;
+}
+
+/* ---- the FMI 2.0 API ---------------------------------------------------------------- */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    char resources[PATH_MAX], err[ERRLEN] = "";
+    if (uri_to_path(fmuResourceLocation, resources, sizeof resources) != 0) {
+        char bindir[PATH_MAX], id[256];
+        if (fmuResourceLocation && *fmuResourceLocation) {
+            report(functions, instanceName, "fmi2Instantiate: cannot use the resource "
+                   "location '%s' (a file: URI is needed)", fmuResourceLocation);
+            return NULL;
+        }
+        if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
+            report(functions, instanceName, "fmi2Instantiate: no resource location given");
+            return NULL;
+        }
+        snprintf(resources, sizeof resources, "%s/../../resources", bindir);
+    }
+    char guid[sizeof g_guid] = "";
+    pthread_mutex_lock(&g_lock);
+    const ccn_api *api = g_api;
+    snprintf(guid, sizeof guid, "%s", g_guid);
+    pthread_mutex_unlock(&g_lock);
+    if (!api) {           /* not under g_lock: boot() may wait for the GIL (Python hosts) */
+        api = load_implementation(resources, guid, sizeof guid, err, sizeof err);
+        if (!api) {
+            report(functions, instanceName, "fmi2Instantiate: %s", err);
+            return NULL;
+        }
+        pthread_mutex_lock(&g_lock);
+        g_api = api;
+        snprintf(g_guid, sizeof g_guid, "%s", guid);
+        pthread_mutex_unlock(&g_lock);
+    }
+    if (guid[0] && fmuGUID && strcmp(fmuGUID, guid) != 0) {
+        report(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match this "
+               "FMU's '%s'", fmuGUID, guid);
+        return NULL;
+    }
+    char id[256], bindir[PATH_MAX];
+    if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
+        report(functions, instanceName, "fmi2Instantiate: cannot locate the FMU's library");
+        return NULL;
+    }
+    return api->instantiate(instanceName, fmuType, resources, id, functions, visible,
+                            loggingOn);
+}
+
+/* every other call goes to the implementation; without one there can be no component */
+#define FORWARD(name, member, params, args)                                              \
+    fmi2Status name params                                                               \
+    {                                                                                    \
+        const ccn_api *api = g_api;                                                      \
+        if (!api || !c) return fmi2Error;                                                \
+        return api->member args;                                                         \
+    }
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    const ccn_api *api = g_api;
+    if (api && c) api->freeInstance(c);
+}
+
+FORWARD(fmi2SetDebugLogging, setDebugLogging,
+        (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]), (c, on, n, cats))
+FORWARD(fmi2SetupExperiment, setupExperiment,
+        (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
+         fmi2Boolean stopDef, fmi2Real stop), (c, tolDef, tol, start, stopDef, stop))
+FORWARD(fmi2EnterInitializationMode, enterInitializationMode, (fmi2Component c), (c))
+FORWARD(fmi2ExitInitializationMode, exitInitializationMode, (fmi2Component c), (c))
+FORWARD(fmi2Terminate, terminate, (fmi2Component c), (c))
+FORWARD(fmi2Reset, reset, (fmi2Component c), (c))
+FORWARD(fmi2GetReal, getReal,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
+FORWARD(fmi2GetInteger, getInteger,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
+        (c, vr, n, v))
+FORWARD(fmi2GetBoolean, getBoolean,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
+        (c, vr, n, v))
+FORWARD(fmi2GetString, getString,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
+        (c, vr, n, v))
+FORWARD(fmi2SetReal, setReal,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
+        (c, vr, n, v))
+FORWARD(fmi2SetInteger, setInteger,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
+        (c, vr, n, v))
+FORWARD(fmi2SetBoolean, setBoolean,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
+        (c, vr, n, v))
+FORWARD(fmi2SetString, setString,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
+        (c, vr, n, v))
+FORWARD(fmi2GetFMUstate, getFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+FORWARD(fmi2SetFMUstate, setFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
+FORWARD(fmi2FreeFMUstate, freeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+FORWARD(fmi2SerializedFMUstateSize, serializedFMUstateSize,
+        (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size))
+FORWARD(fmi2SerializeFMUstate, serializeFMUstate,
+        (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size), (c, s, b, size))
+FORWARD(fmi2DeSerializeFMUstate, deSerializeFMUstate,
+        (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s), (c, b, size, s))
+FORWARD(fmi2GetDirectionalDerivative, getDirectionalDerivative,
+        (fmi2Component c, const fmi2ValueReference u[], size_t nu,
+         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]),
+        (c, u, nu, z, nz, dv, dz))
+FORWARD(fmi2SetRealInputDerivatives, setRealInputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
+         const fmi2Real v[]), (c, vr, n, order, v))
+FORWARD(fmi2GetRealOutputDerivatives, getRealOutputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
+         fmi2Real v[]), (c, vr, n, order, v))
+FORWARD(fmi2DoStep, doStep,
+        (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (c, t, h, noSetPrior))
+FORWARD(fmi2CancelStep, cancelStep, (fmi2Component c), (c))
+FORWARD(fmi2GetStatus, getStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v),
+        (c, k, v))
+FORWARD(fmi2GetRealStatus, getRealStatus,
+        (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v))
+FORWARD(fmi2GetIntegerStatus, getIntegerStatus,
+        (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v))
+FORWARD(fmi2GetBooleanStatus, getBooleanStatus,
+        (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))
+FORWARD(fmi2GetStringStatus, getStringStatus,
+        (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
