@@ -48,24 +48,24 @@ from pythonfmu import Fmi2Slave
 from crane_cosim_fmi import slave as fmi
 from crane_cosim_fmi.table import Var
 
-VARIABLES = [Var(*row) for row in {rows!r}]
 
-
+@fmi.table_slave
 class Floor{name}(Fmi2Slave):
-    get_real = fmi.get_values
-    set_real = fmi.set_values
-    get_integer = fmi.get_integers
-    set_integer = fmi.set_integers
-    get_boolean = fmi.get_booleans
-    set_boolean = fmi.set_booleans
+    VARIABLES = [Var(*row) for row in {rows!r}]
+    STATE_MAGIC = "floor"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._v = fmi.initial_values(VARIABLES)
-        fmi.register_table(self, VARIABLES)
+        self._table_init()
 
-    def do_step(self, current_time, step_size):
-        return True
+    def _problems(self):
+        return []
+
+    def _start(self):
+        self._model = True
+
+    def _advance(self, t, h):
+        return None
 '''
 
 

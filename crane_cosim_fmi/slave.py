@@ -20,8 +20,8 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 
 __all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
            "get_booleans", "set_booleans", "enter_initialization", "exit_initialization",
-           "initial_values", "log", "guarded", "pack_state", "unpack_state", "unpack_state_or_none",
-           "Fmi2Status"]
+           "initial_values", "log", "guarded", "TableSlave", "table_slave", "pack_state",
+           "unpack_state", "unpack_state_or_none", "Fmi2Status"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
@@ -157,3 +157,130 @@ def unpack_state_or_none(magic: str, data: bytes):
         return unpack_state(magic, data)
     except Exception:  # noqa: BLE001
         return None
+
+
+class TableSlave:
+    """The lifecycle every slave of the project shares, installed by :func:`table_slave`.
+
+    State kept: ``_v`` (all values by value reference), ``_model`` (the component object,
+    None before a successful initialisation), ``_refusal`` (why every step is refused, or
+    None), ``_start_time``. A slave supplies ``VARIABLES``, ``STATE_MAGIC`` and five hooks:
+
+    * ``_problems()`` -> list of messages (bad parameters), from the values set;
+    * ``_start()`` -> None or a refusal message: build ``_model`` at ``_start_time`` and write
+      the initial outputs into ``_v``;
+    * ``_advance(t, h)`` -> None or a refusal message: one communication step, outputs into
+      ``_v``;
+    * ``_model_state()`` -> an immutable snapshot of ``_model`` (JSON-able);
+    * ``_restore_model(snapshot)``: rebuild ``_model`` from the values and a snapshot.
+
+    Refusals: a bad parameter is logged and ``exit_initialization_mode`` returns False
+    (fmi2Error through the project's native FMI layer); it also stays recorded, so every
+    ``doStep`` gives fmi2Discard (where pythonfmu's stock binary, which ignores that return
+    value, shows it). Nothing raises out of a callback.
+    """
+
+    REQUIRED_SUPPORT = 1
+
+    get_real = get_values
+    set_real = set_values
+    get_integer = get_integers
+    set_integer = set_integers
+    get_boolean = get_booleans
+    set_boolean = set_booleans
+
+    def _table_init(self):
+        self._v = initial_values(self.VARIABLES)
+        register_table(self, self.VARIABLES)
+        self._model = None
+        self._refusal = None
+        self._start_time = 0.0
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self._start_time = float(start_time)
+
+    def enter_initialization_mode(self):
+        enter_initialization(self, lambda: self._initialize(quiet=True))
+
+    def exit_initialization_mode(self):
+        exit_initialization(self)
+        if guarded(self, "exit_initialization_mode", self._initialize, failure=False) is False:
+            self._refusal = self._refusal or "the initialization failed (see the log)"
+        return self._refusal is None
+
+    def _initialize(self, quiet=False):
+        """Validate and start; ``quiet`` (initialization mode, when the importer may still
+        change values) computes what it can without refusing."""
+        from crane_cosim_fmi import SUPPORT_VERSION
+
+        self._refusal = None
+        if SUPPORT_VERSION != self.REQUIRED_SUPPORT:
+            self._refuse(f"this FMU needs crane_cosim_fmi version {self.REQUIRED_SUPPORT}, but "
+                         f"version {SUPPORT_VERSION} is loaded in this process (another FMU "
+                         "of a different crane-cosim release)")
+            return
+        problems = self._problems()
+        if problems:
+            if not quiet:
+                self._refuse("invalid parameters, every step will be refused:\n  "
+                             + "\n  ".join(problems))
+            return
+        msg = self._start()
+        if msg is not None and not quiet:
+            self._refuse(msg)
+
+    def _refuse(self, msg):
+        self._refusal = msg
+        log(self, msg)
+
+    def do_step(self, current_time, step_size):
+        return guarded(self, "do_step", self._step, current_time, step_size)
+
+    def _step(self, t, h):
+        if self._refusal is not None:
+            log(self, f"step at t = {t} s refused: {self._refusal}")
+            return False
+        msg = self._advance(t, h)
+        if msg is not None:
+            log(self, f"step from t = {t} s by {h} s refused: {msg}")
+            return False
+        return True
+
+    def _get_fmu_state(self):
+        model = None if self._model is None else self._model_state()
+        return (tuple(self._v), model, self._refusal, self._start_time)
+
+    def _set_fmu_state(self, state):
+        guarded(self, "set FMU state", self._restore, state)
+
+    def _restore(self, state):
+        if state is None:
+            raise ValueError("the FMU state could not be read (see the previous message)")
+        values, model, refusal, start = state
+        self._v = list(values)
+        self._refusal, self._start_time = refusal, start
+        self._model = None
+        if model is not None and refusal is None:
+            self._restore_model(model)
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state):
+        return pack_state(cls.STATE_MAGIC, state)
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data):
+        return unpack_state_or_none(cls.STATE_MAGIC, data)
+
+
+def table_slave(cls):
+    """Class decorator: give a pythonfmu slave class the shared :class:`TableSlave`
+    lifecycle. (pythonfmu's stock binary finds the class by the literal line
+    ``class Name(Fmi2Slave):``, so the shared part cannot be a base class.) The class's own
+    ``__init__`` must call ``self._table_init()`` after ``super().__init__``."""
+    import abc
+
+    for name, value in vars(TableSlave).items():
+        if name.startswith("__") or name in vars(cls):
+            continue
+        setattr(cls, name, value)
+    return abc.update_abstractmethods(cls)      # do_step is abstract in Fmi2Slave
