@@ -55,11 +55,6 @@ class _Refs:
         self.vrs, self.n, self.values = vrs, n, values
 
 
-class _Status(Exception):
-    def __init__(self, status):
-        self.status = status
-
-
 class FMUSlave:
     """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and every
     message kept (the last ones go into a :class:`SlaveError`)."""
@@ -109,7 +104,7 @@ class FMUSlave:
             return fn()
         except Exception as e:  # noqa: BLE001 - FMICallException, or fmpy's load errors
             if hasattr(e, "status"):
-                self._fail(what, e, n)
+                self._fail(what, e.status, n)
             raise SlaveError(self.name, self._t, "error", f"{what}: {e}") from None
 
     def _explain(self, what: str, since: int) -> str:
@@ -176,14 +171,16 @@ class FMUSlave:
         n = len(self.messages)
         buf = refs.values
         buf[:] = values
-        if self._set_real(self._c, refs.vrs, refs.n, buf) > 1:
-            self._fail_status("set inputs", self._set_real, n)
+        status = self._set_real(self._c, refs.vrs, refs.n, buf)
+        if status > 1:
+            self._fail("set inputs", status, n)
 
     def get_reals(self, refs) -> list[float]:
         n = len(self.messages)
         buf = refs.values
-        if self._get_real(self._c, refs.vrs, refs.n, buf) > 1:
-            self._fail_status("get outputs", self._get_real, n)
+        status = self._get_real(self._c, refs.vrs, refs.n, buf)
+        if status > 1:
+            self._fail("get outputs", status, n)
         return buf[:]
 
     def step(self, t: float, h: float) -> None:
@@ -191,14 +188,13 @@ class FMUSlave:
         n = len(self.messages)
         status = self._do_step(self._c, t, h, 1)
         if status > 1:
-            self._fail(f"step from t = {t:.6g} s by {h:g} s", _Status(status), n)
+            self._fail(f"step from t = {t:.6g} s by {h:g} s", status, n)
 
-    def _fail_status(self, what, fn, since):
-        raise SlaveError(self.name, self._t, "error", self._explain(what, since))
-
-    def _fail(self, what: str, exc: Exception, since: int):
-        status = _STATUS.get(getattr(exc, "status", None), "error")
-        raise SlaveError(self.name, self._t, status, self._explain(what, since)) from None
+    def _fail(self, what: str, status: int, since: int):
+        """Raise the SlaveError for FMI status ``status`` with the messages logged since
+        message number ``since``."""
+        raise SlaveError(self.name, self._t, _STATUS.get(status, "error"),
+                         self._explain(what, since)) from None
 
     def close(self) -> None:
         """Terminate (if possible) and free the instance, then delete its files."""
