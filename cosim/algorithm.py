@@ -81,6 +81,7 @@ class FixedStepJacobi:
         self.init_iterations = init_iterations
         self.manipulators: list[Manipulator] = []
         self.observers: list[tuple[Observer, int, list[tuple[str, str]]]] = []
+        self._obs: list = []
         self.k = 0
 
     # -- set-up -------------------------------------------------------------------------
@@ -104,6 +105,8 @@ class FixedStepJacobi:
         manipulator value lands."""
         self._in_names = {n: [] for n in self.slaves}
         for c in self.connections:
+            if c.input in self._in_names[c.target]:
+                raise ValueError(f"{c.target}.{c.input} is connected more than once")
             self._in_names[c.target].append(c.input)
         self._man_slots = []
         for m in self.manipulators:
@@ -221,5 +224,6 @@ class FixedStepJacobi:
         return self.t0 + self.k * self.h
 
     def finish(self) -> None:
-        for obs, _, _, _ in self._obs:
+        """Finish every observer added (also when initialisation never completed)."""
+        for obs, _, _ in self.observers:
             obs.finish()

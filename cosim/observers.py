@@ -23,13 +23,14 @@ class CsvRecorder:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._f = None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # opened (and emptied) now, so a run that fails before its first sample never leaves
+        # a previous run's rows in its place
+        self._f = open(self.path, "w", newline="")
+        self._w = csv.writer(self._f)
         self.rows = 0
 
     def start(self, columns: list[str]) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", newline="")
-        self._w = csv.writer(self._f)
         self._w.writerow(["time", *columns])
         self._f.flush()
 

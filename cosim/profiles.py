@@ -112,7 +112,7 @@ def parse_profile(text: str) -> Profile:
         return constant(float(t))
     except ValueError:
         pass
-    path, _, col = t.partition(":") if ":" in t and not Path(t).exists() else (t, "", "")
+    path, _, col = t.rpartition(":") if ":" in t and not Path(t).exists() else (t, "", "")
     if not Path(path).exists():
         raise ValueError(f"profile {text!r} is neither a number, paper1/paper2, nor an "
                          "existing CSV file")

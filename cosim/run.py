@@ -96,10 +96,15 @@ def run(scenario: str = "paper-slew-50t", *, ssp: str | Path | None = None,
     """
     sc = get_scenario(scenario)
     stop = sc.stop_time if stop_time is None else float(stop_time)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"communication step {step!r} s must be a finite number > 0")
+    if not (math.isfinite(stop) and stop > 0):
+        raise ValueError(f"stop time {stop!r} s must be a finite number > 0")
     n_steps = round(stop / step)
-    if not (step > 0 and math.isfinite(stop) and stop > 0) or \
-            abs(n_steps * step - stop) > 1e-9 * stop:
-        raise ValueError(f"stop time {stop} must be a positive whole number of steps {step}")
+    if abs(n_steps * step - stop) > 1e-9 * stop:
+        raise ValueError(f"stop time {stop} must be a whole number of steps {step}")
+    if not (math.isfinite(output_interval) and output_interval > 0):
+        raise ValueError(f"output interval {output_interval!r} s must be a finite number > 0")
     every = round(output_interval / step)
     if every < 1 or abs(every * step - output_interval) > 1e-9:
         raise ValueError(f"output interval {output_interval} must be a whole number of steps "

@@ -60,6 +60,18 @@ class FMUSlave:
     message kept (the last ones go into a :class:`SlaveError`)."""
 
     def __init__(self, name: str, fmu_path, logging: bool = True):
+        self.name = name
+        self.messages: list[tuple[str, str]] = []
+        self._alive = False
+        self._t = 0.0
+        self._dir = tempfile.mkdtemp(prefix=f"crane-cosim-{name}-")
+        try:
+            self._open(fmu_path, logging)
+        except BaseException:
+            self.close()                       # no half-built slave leaves files behind
+            raise
+
+    def _open(self, fmu_path, logging: bool) -> None:
         from fmpy import extract, read_model_description
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
@@ -67,9 +79,6 @@ class FMUSlave:
                                fmi2CallbackLoggerTYPE)
         from fmpy.logging import addLoggerProxy
 
-        self.name = name
-        self.messages: list[tuple[str, str]] = []
-        self._dir = tempfile.mkdtemp(prefix=f"crane-cosim-{name}-")
         extract(str(fmu_path), unzipdir=self._dir)
         self.md = read_model_description(self._dir)
         self._vars = {v.name: v for v in self.md.modelVariables}
@@ -86,9 +95,7 @@ class FMUSlave:
         self._keep = (cb, logger)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self._t = 0.0
-        self._alive = False
+                             instanceName=self.name)
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=cb,
                                                               loggingOn=logging))
         self._alive = True

@@ -90,8 +90,19 @@ def read_parameter_set(path: Path) -> tuple[str, dict[str, object]]:
 
 
 def load_system(path: str | Path) -> System:
-    """Read an SSP package (a ``.ssp`` zip or a folder holding ``SystemStructure.ssd``)."""
-    path = Path(path)
+    """Read an SSP package (a ``.ssp`` zip or a folder holding ``SystemStructure.ssd``); a
+    zip is unpacked into a temporary folder that :meth:`System.close` removes (and that is
+    removed at once if the package is refused)."""
+    tmp: list[str] = []
+    try:
+        return _load(Path(path), tmp)
+    except BaseException:
+        for d in tmp:
+            shutil.rmtree(d, ignore_errors=True)
+        raise
+
+
+def _load(path: Path, tmp_dirs: list) -> System:
     tmp = None
     if path.is_file():
         if not zipfile.is_zipfile(path):
@@ -100,6 +111,7 @@ def load_system(path: str | Path) -> System:
 
         read_ssd(str(path))                           # schema validation
         tmp = tempfile.mkdtemp(prefix="crane-cosim-ssp-")
+        tmp_dirs.append(tmp)
         with zipfile.ZipFile(path) as z:
             z.extractall(tmp)
         root = Path(tmp)
@@ -126,6 +138,9 @@ def load_system(path: str | Path) -> System:
     connections = [Connection(c.get("startElement"), c.get("startConnector"),
                               c.get("endElement"), c.get("endConnector"))
                    for c in system_el.iterfind("ssd:Connections/ssd:Connection", _NS)]
+    targets = [(c.target, c.input) for c in connections]
+    for t in {t for t in targets if targets.count(t) > 1}:
+        raise ValueError(f"input {t[0]}.{t[1]} is the end of more than one connection")
     for conn in connections:
         for comp, var in ((conn.source, conn.output), (conn.target, conn.input)):
             if comp not in components:

@@ -251,17 +251,27 @@ class TableSlave:
         return (tuple(self._v), model, self._refusal, self._start_time)
 
     def _set_fmu_state(self, state):
-        guarded(self, "set FMU state", self._restore, state)
+        """True when restored; False (fmi2Error through the native layer) when the state is
+        unreadable or does not fit, the instance then being left exactly as it was."""
+        return guarded(self, "set FMU state", self._restore, state, failure=False)
 
     def _restore(self, state):
         if state is None:
             raise ValueError("the FMU state could not be read (see the previous message)")
         values, model, refusal, start = state
-        self._v = list(values)
-        self._refusal, self._start_time = refusal, start
-        self._model = None
-        if model is not None and refusal is None:
-            self._restore_model(model)
+        if len(values) != len(self._v):
+            raise ValueError(f"the FMU state has {len(values)} values, this FMU {len(self._v)}")
+        saved = (self._v, self._refusal, self._start_time, self._model)
+        try:
+            self._v = list(values)
+            self._refusal, self._start_time = refusal, start
+            self._model = None
+            if model is not None and refusal is None:
+                self._restore_model(model)
+        except Exception:
+            self._v, self._refusal, self._start_time, self._model = saved
+            raise
+        return True
 
     @classmethod
     def _fmu_state_to_bytes(cls, state):

@@ -11,7 +11,19 @@ from .parameters import CraneParameters, ParameterError, PAPER, PRESETS, paramet
 from .model import (Constants, derive, rhs, evaluate, outputs, energy, Outputs,
                     state_problem, STATE_NAMES, INPUT_NAMES, SWING_LIMIT)
 from .equilibrium import static_equilibrium
-from .drives import SmoothRate, PiecewiseLinearRate, QuadraticSegment, Held, drive_inputs
+
+# The drive profiles (crane_drives) load on first use: an FMU never needs them, and a master
+# that has its own copy of crane_drives must not lend it to the FMUs it runs.
+_DRIVES = ("SmoothRate", "PiecewiseLinearRate", "QuadraticSegment", "Held", "drive_inputs")
+
+
+def __getattr__(name):
+    if name in _DRIVES:
+        from . import drives
+
+        return getattr(drives, name)
+    raise AttributeError(f"module 'crane_fmu' has no attribute {name!r}")
+
 from .integrate import FixedStepRK4, simulate_fixed, simulate_reference
 
 __all__ = [

@@ -58,6 +58,7 @@ class Crane(Fmi2Slave):
         return self._model.get_state()
 
     def _restore_model(self, snapshot):
-        self._model = sim = self._simulator()
+        sim = self._simulator()
         sim.configure()
         sim.set_state(snapshot)
+        self._model = sim

@@ -184,7 +184,8 @@ class CraneSimulator:
         return (tuple(self.x), tuple(self.drive), tuple(self.wind), self.slack_time,
                 self.time, tuple(self._out))
 
-    def set_state(self, state: tuple):
+    def set_state(self, state: Sequence) -> None:
+        """Restore a :meth:`get_state` snapshot (tuples or, after a JSON round trip, lists)."""
         x, drive, wind, slack_time, time, out = state
         self.x, self.drive, self.wind = list(x), list(drive), list(wind)
         self.slack_time, self.time, self._out = float(slack_time), float(time), list(out)

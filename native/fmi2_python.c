@@ -1061,7 +1061,8 @@ static fmi2Status setFMUstate(fmi2Component c, fmi2FMUstate s)
     fmu_state *fs = as_state(in, s, "fmi2SetFMUstate");
     if (fs) {
         PyObject *r = call(in, s_set_state, &fs->state, 1);
-        st = r ? fmi2OK : py_fail(in, "fmi2SetFMUstate");
+        /* the slave returns False when it could not restore the state (it logged why) */
+        st = r ? (r == Py_False ? fmi2Error : fmi2OK) : py_fail(in, "fmi2SetFMUstate");
         Py_XDECREF(r);
     }
     LEAVE(st);

@@ -170,7 +170,7 @@ def test_cosimulation_converges_to_the_monolithic_solution(fmus):
     errs = {}
     for h in (0.04, 0.02, 0.01, 0.005):
         res = run("paper-slew-50t", ssp=fmus["SSP"], stop_time=stop, step=h,
-                  output_interval=0.04 if h >= 0.01 else 0.04, out_dir=None, progress=False,
+                  output_interval=0.04, out_dir=None, progress=False,
                   record=["crane.payload.swing.x", "crane.payload.swing.y"]).raise_for_error()
         if h == 0.04:
             tx, ty = monolithic(res.parameters, res.data["time"], stop)
@@ -240,10 +240,46 @@ def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
     for suffix in ("", "-swing", "-boom-head-z", "-payload-offset", "-wind-speed", "-drive"):
         png = tmp_path / f"paper-slew-50t{suffix}.png"
         assert png.exists() and png.stat().st_size > 10_000, png
-    assert "peak swing, slewing plane" in r.stdout and "2.60" in r.stdout
+    # our number in the summary's first column, beside the paper's 2.60 (the run's own peak)
+    row = next(line for line in r.stdout.splitlines() if "peak swing, slewing plane" in line)
+    ours, paper = (float(v) for v in row.split("]")[1].split()[:2])
+    assert paper == 2.60
     data = read_csv(tmp_path / "paper-slew-50t.csv")
+    assert ours == pytest.approx(math.degrees(np.max(np.abs(data["crane.payload.swing.y"]))),
+                                 abs=0.006)
+    assert 1.0 < ours < 6.0
     assert data["time"][-1] == pytest.approx(100.0)
     r = subprocess.run([sys.executable, "-m", "cosim.cli", "plot",
                         str(tmp_path / "paper-slew-50t.csv"), "--out", str(tmp_path / "p")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and (tmp_path / "p" / "paper-slew-50t-swing.png").exists()
+
+
+def test_bad_run_settings_are_refused_before_anything_runs(fmus, tmp_path):
+    for kw, match in ((dict(step=0.0), "communication step"),
+                      (dict(stop_time=float("inf")), "stop time"),
+                      (dict(stop_time=1.0, step=0.3), "whole number"),
+                      (dict(output_interval=0.015), "output interval")):
+        with pytest.raises(ValueError, match=match):
+            run("paper-slew-50t", ssp=fmus["SSP"], out_dir=None, progress=False, **kw)
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--ssp", str(fmus["SSP"]),
+                        "--step", "0", "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "communication step" in r.stderr
+
+
+def test_a_run_refused_at_initialisation_leaves_no_stale_csv(fmus, tmp_path):
+    run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
+        progress=False).raise_for_error()
+    assert len(read_csv(tmp_path / "paper-slew-50t.csv")["time"]) > 10
+    res = run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
+              progress=False, overrides={"crane.payload.mass": -1.0})
+    assert not res.ok and "payload.mass" in res.error.message
+    assert (tmp_path / "paper-slew-50t.csv").read_text() == ""        # no old rows left
+
+
+def test_an_input_connected_twice_is_refused():
+    slaves, conns = make_pair([])
+    algo = FixedStepJacobi(slaves, conns + [Connection("a", "y", "a", "u")], 0.1)
+    with pytest.raises(ValueError, match="connected more than once"):
+        algo.initialize()

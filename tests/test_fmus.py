@@ -1,6 +1,7 @@
 """Crane.fmu and Wind.fmu through fmpy: conformance, contract, initialisation, state, errors,
 several instances, and agreement with the library."""
 
+import json
 import math
 import subprocess
 import sys
@@ -208,7 +209,9 @@ def test_garbage_state_bytes_are_refused_without_harm(fmus):
     s = Slave(fmus["Crane"]).init()
     try:
         before = s.out()
-        s.fmu.setFMUState(s.fmu.deSerializeFMUstate(b"not a state"))
+        with pytest.raises(FMICallException) as e:
+            s.fmu.setFMUState(s.fmu.deSerializeFMUstate(b"not a state"))
+        assert e.value.status == 3                                 # fmi2Error
         assert "could not be read" in s.errors()
         assert s.out() == before
         run_steps(s, 10)                                           # still usable
@@ -402,3 +405,62 @@ def test_outputs_read_in_initialization_mode_follow_what_was_set(fmus):
     assert w.get("head.speed") > 5.0
     w.fmu.exitInitializationMode()
     w.close()
+
+
+_CLEAN_STATE = textwrap.dedent("""
+    import json, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    path, name = sys.argv[1], sys.argv[2]
+    d = str(extract(path))
+    md = read_model_description(d)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = [v.valueReference for v in md.modelVariables
+            if v.causality == "output" and v.type == "Real"]
+    def new(label, reals):
+        s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=name, instanceName=label)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        for k, v in reals.items():
+            s.setReal([vr[k]], [v])
+        s.exitInitializationMode()
+        return s
+    reals = ({"payload.mass": 2e4} if name == "Crane" else
+             {"mean.speed": 9.35, "turbulence.intensity": 0.15, "onset.time": 0.5})
+    inp = ({"slew.rate.cmd": 0.03, "wind.head.vel.x": 5.0} if name == "Crane" else
+           {"head.height": 120.0, "payload.height": 60.0})
+    def run(s, k0, n):
+        rows = []
+        for k in range(k0, k0 + n):
+            s.setReal([vr[a] for a in inp], list(inp.values()))
+            s.doStep(k * 0.01, 0.01)
+            rows.append(s.getReal(outs))
+        return rows
+    s = new("a", reals)
+    run(s, 0, 100)
+    blob = s.serializeFMUstate(s.getFMUState())
+    first = run(s, 100, 100)
+    f = new("b", {})
+    f.setFMUState(f.deSerializeFMUstate(blob))
+    again = run(f, 100, 100)
+    mods = {m: getattr(sys.modules[m], "__file__", "") for m in sys.modules
+            if m.startswith(("crane_fmu", "wind_fmu"))}
+    print(json.dumps({"equal": again == first, "moved": first[0] != first[-1], "mods": mods}))
+""")
+
+
+@pytest.mark.parametrize("name", ["Crane", "Wind"])
+def test_state_round_trip_in_a_clean_process_runs_the_bundled_code(fmus, name):
+    """In this test process the FMUs reuse the already imported pure-Python packages; a
+    clean process runs what the FMU bundles (for Crane the mypyc-compiled simulator), whose
+    FMU state goes through JSON: serialize, deserialize into a fresh instance, bitwise."""
+    r = subprocess.run([sys.executable, "-c", _CLEAN_STATE, str(fmus[name]), name],
+                       capture_output=True, text=True, timeout=120, cwd="/")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["equal"] and res["moved"]
+    pkg = name.lower() + "_fmu"
+    assert all("/resources/" in f for m, f in res["mods"].items() if m.startswith(pkg)), res
+    if name == "Crane" and any(f.endswith(".so") for f in res["mods"].values()):
+        assert res["mods"]["crane_fmu.simulator"].endswith(".so")

@@ -100,3 +100,14 @@ def test_the_master_imports_no_physics_package():
             "'wind_fmu'))\nprint(bad)\nassert not bad, bad")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_the_fmu_side_of_crane_fmu_does_not_load_the_drive_profiles():
+    """crane_drives is the one package the master and Crane.fmu both know; the FMU's code
+    path (slave, simulator) must not import it, so the two never share a copy."""
+    code = ("import sys, crane_fmu, crane_fmu.interface, crane_fmu.simulator\n"
+            "assert 'crane_drives' not in sys.modules, sorted(sys.modules)\n"
+            "from crane_fmu import SmoothRate\n"
+            "assert 'crane_drives' in sys.modules")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -59,5 +59,6 @@ class Wind(Fmi2Slave):
         return dataclasses.astuple(self._model.get_state())
 
     def _restore_model(self, snapshot):
-        self._model = WindModel(params_from_values(self._v))
-        self._model.set_state(WindState(*snapshot))
+        model = WindModel(params_from_values(self._v))
+        model.set_state(WindState(*snapshot))
+        self._model = model
