@@ -1,6 +1,6 @@
-"""Build and check Crane.fmu, Wind.fmu and CraneWind.ssp into build/ (see cosim/build.py).
+"""Build and check Crane.fmu, Wind.fmu and CraneWind.ssp into build/ (see cosim/build/).
 
-Usage: ``python build_fmus.py [--out DIR] [--no-check] [Crane] [Wind]``
+Usage: ``python build_fmus.py [--out DIR] [--no-check] [--stock-binary] [Crane] [Wind]``
 """
 
 import sys

@@ -119,7 +119,7 @@ def main():
     ap.add_argument("--stop", type=float, default=300.0)
     ap.add_argument("--no-peer", action="store_true")
     a = ap.parse_args()
-    from cosim.run import DEFAULT_SSP, ensure_built
+    from cosim.app.run import DEFAULT_SSP, ensure_built
 
     ssp = ensure_built(DEFAULT_SSP)
     print(f"python {sys.version.split()[0]}; paper-wind-10t, {a.stop:g} s; median of "

@@ -1,13 +1,18 @@
-"""cosim: the co-simulation master of crane-cosim, built on fmpy's FMU classes.
+"""cosim: the co-simulation master of crane-cosim, in three parts.
 
-Small pieces, after libcosim's layout: :mod:`.system` (the SSP), :mod:`.slaves` (an FMU
-slave and a Python one behind one protocol), :mod:`.algorithm` (fixed-step Jacobi,
-manipulators, observers), :mod:`.observers` (CSV streaming, memory, progress),
-:mod:`.profiles` (drive input profiles), :mod:`.scenarios`, :mod:`.run` (the Python entry
-point), :mod:`.summary`, :mod:`.plots`, :mod:`.cli` (``crane-cosim``) and :mod:`.build`
-(FMUs and SSP).
+* :mod:`cosim.engine` -- the generic engine: SSP system, slaves, the fixed-step algorithm,
+  manipulators, observers and :class:`~cosim.engine.Execution`, the object that runs it;
+* :mod:`cosim.app` -- the crane application on it: scenarios, drive profiles, the
+  :func:`~cosim.app.run.run` entry point, summary beside the paper, plots, the
+  ``crane-cosim`` command;
+* :mod:`cosim.build` -- building ``Crane.fmu``, ``Wind.fmu`` and ``CraneWind.ssp``.
 """
 
-from .run import RunResult, run
+from .app.run import RunResult, run
+from .build.sources import version as _version
+from .engine import Execution, InputProfiles, MemoryRecorder, SlaveError
 
-__all__ = ["run", "RunResult"]
+__version__ = _version()
+
+__all__ = ["run", "RunResult", "Execution", "InputProfiles", "MemoryRecorder", "SlaveError",
+           "__version__"]

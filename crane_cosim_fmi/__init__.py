@@ -12,4 +12,7 @@ first copy imported serves all of them, so its interface is versioned
 (:data:`SUPPORT_VERSION`) and each slave checks it.
 """
 
+#: the crane-cosim release (one source: pyproject.toml reads it, the FMUs carry it)
+__version__ = "0.2.0"
+
 SUPPORT_VERSION = 1

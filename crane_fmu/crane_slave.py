@@ -11,6 +11,7 @@ staying at the last good communication point.
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
+from crane_cosim_fmi import __version__
 from crane_cosim_fmi import slave as fmi
 from crane_fmu.interface import INPUTS, OUTPUTS, VARIABLES, VR, params_from_values
 from crane_fmu.simulator import CraneSimulator
@@ -25,7 +26,7 @@ class Crane(Fmi2Slave):
     description = ("9-DOF rigid-flexible boom-hoisting model of a lattice-boom crawler crane "
                    "(slew, luff, boom-head elasticity, hoist rope, payload swing) with GB/T 3811 "
                    "wind loads")
-    version = "0.1.0"
+    version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES
     STATE_MAGIC = "crane-cosim Crane state 1"

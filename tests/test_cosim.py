@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from cosim import run
-from cosim.algorithm import FixedStepJacobi, InputProfiles
-from cosim.observers import CsvRecorder, MemoryRecorder, read_csv
-from cosim.profiles import csv_profile, paper_slew_signal, parse_profile
-from cosim.slaves import PythonSlave, SlaveError
-from cosim.system import Connection, load_system
+from cosim.engine.algorithm import FixedStepJacobi
+from cosim.engine.manipulators import InputProfiles
+from cosim.engine.observers import CsvRecorder, MemoryRecorder, read_csv
+from cosim.app.profiles import csv_profile, paper_slew_signal, parse_profile
+from cosim.engine.slaves import PythonSlave, SlaveError
+from cosim.engine.system import Connection, load_system
 from crane_fmu import (CraneParameters, Held, SmoothRate, derive, drive_inputs,
                        simulate_reference, static_equilibrium)
 from crane_fmu.interface import SOLVER_DEFAULTS
@@ -69,7 +70,10 @@ def test_jacobi_steps_every_slave_with_inputs_from_the_step_start():
     assert d["a.y"][1] == pytest.approx(1.5)
 
 
-def test_manipulators_sample_profiles_at_the_end_of_the_step():
+@pytest.mark.parametrize("look_ahead, expected", [(True, [(0.0, 5.0), (0.5, 10.0)]),
+                                                   (False, [(0.0, 0.0), (0.5, 5.0)])])
+def test_profiles_are_sampled_at_the_step_end_with_look_ahead_else_at_its_start(
+        look_ahead, expected):
     log = []
     slaves, conns = make_pair(log)
     algo = FixedStepJacobi(slaves, conns, 0.5)
@@ -77,10 +81,10 @@ def test_manipulators_sample_profiles_at_the_end_of_the_step():
     a = slaves["a"]
     orig = a._step
     a._step = lambda t, h, u: (seen.append((t, u["cmd"])), orig(t, h, u))[1]
-    algo.add_manipulator(InputProfiles({("a", "cmd"): lambda t: 10 * t}))
+    algo.add_manipulator(InputProfiles({("a", "cmd"): lambda t: 10 * t}, look_ahead))
     algo.initialize()
     algo.step(); algo.step()
-    assert seen == [(0.0, 5.0), (0.5, 10.0)]
+    assert seen == expected
     with pytest.raises(ValueError, match="both connected and manipulated"):
         bad = FixedStepJacobi(*make_pair([]), 0.5)
         bad.add_manipulator(InputProfiles({("a", "u"): lambda t: 0.0}))
@@ -211,7 +215,7 @@ def test_a_discarded_step_stops_the_run_and_keeps_the_rows(fmus, tmp_path):
 
 
 def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
-    exe = [sys.executable, "-m", "cosim.cli"]
+    exe = [sys.executable, "-m", "cosim.app.cli"]
     r = subprocess.run(exe + ["run", "paper-slew-50t", "--ssp", str(fmus["SSP"]), "--stop", "20",
                               "--out", str(tmp_path), "--no-plots", "--hoist", "25"],
                        capture_output=True, text=True, timeout=120)
@@ -233,7 +237,7 @@ def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
 
 
 def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "run", "--ssp", str(fmus["SSP"]),
                         "--out", str(tmp_path), "--stop", "100"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -249,7 +253,7 @@ def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
                                  abs=0.006)
     assert 1.0 < ours < 6.0
     assert data["time"][-1] == pytest.approx(100.0)
-    r = subprocess.run([sys.executable, "-m", "cosim.cli", "plot",
+    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "plot",
                         str(tmp_path / "paper-slew-50t.csv"), "--out", str(tmp_path / "p")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and (tmp_path / "p" / "paper-slew-50t-swing.png").exists()
@@ -262,20 +266,23 @@ def test_bad_run_settings_are_refused_before_anything_runs(fmus, tmp_path):
                       (dict(output_interval=0.015), "output interval")):
         with pytest.raises(ValueError, match=match):
             run("paper-slew-50t", ssp=fmus["SSP"], out_dir=None, progress=False, **kw)
-    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "run", "--ssp", str(fmus["SSP"]),
                         "--step", "0", "--out", str(tmp_path)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "communication step" in r.stderr
 
 
-def test_a_run_refused_at_initialisation_leaves_no_stale_csv(fmus, tmp_path):
+def test_a_run_refused_at_initialisation_leaves_the_previous_result_intact(fmus, tmp_path):
     run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
         progress=False).raise_for_error()
+    before = (tmp_path / "paper-slew-50t.csv").read_bytes()
     assert len(read_csv(tmp_path / "paper-slew-50t.csv")["time"]) > 10
     res = run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
               progress=False, overrides={"crane.payload.mass": -1.0})
     assert not res.ok and "payload.mass" in res.error.message
-    assert (tmp_path / "paper-slew-50t.csv").read_text() == ""        # no old rows left
+    assert res.csv is None                       # this run recorded nothing ...
+    assert (tmp_path / "paper-slew-50t.csv").read_bytes() == before   # ... and broke nothing
+    assert not [p for p in tmp_path.iterdir() if ".part-" in p.name]
 
 
 def test_an_input_connected_twice_is_refused():

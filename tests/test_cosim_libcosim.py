@@ -38,9 +38,9 @@ import numpy as np
 import pytest
 
 import cosim
-from cosim.profiles import paper_slew_signal
-from cosim.scenarios import SCENARIOS
-from cosim.system import load_system
+from cosim.app.profiles import paper_slew_signal
+from cosim.app.scenarios import SCENARIOS
+from cosim.engine.system import load_system
 
 SCENARIO = "paper-slew-50t"
 H = 0.01                      # s, the communication step of both engines

@@ -94,10 +94,13 @@ def test_readme_variable_tables_match_the_fmus():
 
 def test_the_master_imports_no_physics_package():
     """A process that imports crane_fmu makes every Crane.fmu it loads run that copy (one
-    package name per process), so the master must not import it before its FMUs run."""
-    code = ("import sys, cosim, cosim.run, cosim.cli, cosim.profiles, cosim.algorithm\n"
+    package name per process), so no module of the master (engine, application with its
+    summary, build) imports a package the FMUs bundle."""
+    code = ("import sys, pkgutil, importlib, cosim\n"
+            "for m in pkgutil.walk_packages(cosim.__path__, 'cosim.'):\n"
+            "    if not m.name.endswith('__main__'): importlib.import_module(m.name)\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('crane_fmu', "
-            "'wind_fmu'))\nprint(bad)\nassert not bad, bad")
+            "'wind_fmu', 'crane_cosim_fmi'))\nprint(bad)\nassert not bad, bad")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
 

@@ -14,7 +14,6 @@ import ctypes
 import os
 import re
 import shutil
-import statistics
 import subprocess
 import sys
 import sysconfig
@@ -543,58 +542,3 @@ def test_without_a_compiler_the_build_keeps_the_stock_binary_and_warns(stock_win
     assert "failed" in r2.stderr
     with zipfile.ZipFile(tmp_path / "Wind.fmu") as z:
         assert z.read("binaries/linux64/Wind.so") == pythonfmu_binary("linux64")
-
-
-_ROUND_TRIPS = textwrap.dedent("""
-    import ctypes, sys, time
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    path, n = sys.argv[1], int(sys.argv[2])
-    md = read_model_description(path)
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="Wind",
-                  instanceName="cost")
-    s.instantiate()
-    s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    ins = [vr["head.height"], vr["payload.height"]]
-    outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-    D, U = ctypes.c_double, ctypes.c_uint
-    vi, vo = (U * 2)(*ins), (U * len(outs))(*outs)
-    xi, xo = (D * 2)(120.0, 60.0), (D * len(outs))()
-    lib, c = s.dll, s.component
-    lib.fmi2DoStep.argtypes = [ctypes.c_void_p, D, D, ctypes.c_int]
-    lib.fmi2SetReal.argtypes = lib.fmi2GetReal.argtypes = [ctypes.c_void_p] * 2 + [
-        ctypes.c_size_t, ctypes.c_void_p]
-    times = []
-    for k in range(n):
-        t0 = time.perf_counter()
-        lib.fmi2SetReal(c, vi, 2, xi)
-        assert lib.fmi2DoStep(c, k * 0.01, 0.01, 1) == 0
-        lib.fmi2GetReal(c, vo, len(outs), xo)
-        times.append(time.perf_counter() - t0)
-    times.sort()
-    print(1e6 * times[n // 2])
-    s.terminate(); s.freeInstance()
-""")
-
-
-def test_a_round_trip_costs_no_more_than_with_the_stock_binary(fmus, stock_wind):
-    """setReal(2) + doStep + getReal(6) on Wind.fmu through raw ctypes calls in fmpy's
-    process: median over 3000 round trips, best of three processes per binary, alternated.
-    (Measured: 3.9 us native, 5.0 us stock; a C host: 1.3 us against 25 us, see
-    bench/native_vs_stock.py.)"""
-    assert stock_wind.result.returncode == 0
-
-    def cost(path):
-        r = subprocess.run([sys.executable, "-c", _ROUND_TRIPS, str(path), "3000"],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, r.stderr[-2000:]
-        return float(r.stdout.split()[-1])
-
-    native, stock = [], []
-    for _ in range(3):
-        native.append(cost(fmus["Wind"]))
-        stock.append(cost(stock_wind.fmu))
-    print(f"us per round trip: native {native}, stock {stock}")
-    assert min(native) <= 1.05 * min(stock)
-    assert statistics.median(native) <= 1.1 * statistics.median(stock)

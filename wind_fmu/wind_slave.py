@@ -12,6 +12,7 @@ import dataclasses
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
+from crane_cosim_fmi import __version__
 from crane_cosim_fmi import slave as fmi
 from wind_fmu.interface import INPUTS, OUTPUTS, VARIABLES, VR, params_from_values
 from wind_fmu.model import WindModel, WindState
@@ -25,7 +26,7 @@ class Wind(Fmi2Slave):
     author = "crane-cosim"
     description = ("Mean wind with a power-law profile plus Gauss-Markov (Ornstein-Uhlenbeck) "
                    "turbulence at the boom head and the payload; seeded, step-independent")
-    version = "0.1.0"
+    version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES
     STATE_MAGIC = "crane-cosim Wind state 1"

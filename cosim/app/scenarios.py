@@ -8,6 +8,17 @@ from dataclasses import dataclass, field
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "DEFAULT_RECORD"]
 
 
+#: (component, variable) pairs recorded by default.
+DEFAULT_RECORD = [("crane", v) for v in (
+    "slew.angle", "slew.rate", "slew.rate.cmd", "luff.angle", "rope.length",
+    "boom.head.deflection.x", "boom.head.deflection.y", "boom.head.deflection.z",
+    "boom.head.pos.x", "boom.head.pos.y", "boom.head.pos.z",
+    "payload.pos.x", "payload.pos.y", "payload.pos.z", "payload.swing.x", "payload.swing.y",
+    "payload.offset", "rope.tension", "slew.torque", "luff.torque", "hoist.force")] + \
+    [("wind", v) for v in ("head.speed", "payload.speed", "head.vel.x", "head.vel.y",
+                           "payload.vel.x", "payload.vel.y")]
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -18,6 +29,14 @@ class Scenario:
     slew_end: float = 0.0                 # s, when the slewing has stopped
     baseline: str | None = None           # scenario the summary compares with (no wind)
     paper: dict = field(default_factory=dict)    # quantity -> (paper model, ADAMS); None: n/a
+    driven: str = "crane"                 # the component whose inputs ``drives`` names
+    # the crane's drive reaches its command at the end of a step: sample profiles there
+    look_ahead: bool = True
+    record: tuple = ()                    # "component.variable" names recorded by default
+
+    def __post_init__(self):
+        if not self.record:
+            object.__setattr__(self, "record", tuple(f"{c}.{v}" for c, v in DEFAULT_RECORD))
 
 
 SCENARIOS = {
@@ -43,17 +62,6 @@ SCENARIOS = {
                "static payload offset under the mean wind [mm]": (385.0, None),
                "largest change of payload position, wind vs no wind [mm]": (None, None)}),
 }
-
-#: (component, variable) pairs recorded by default.
-DEFAULT_RECORD = [("crane", v) for v in (
-    "slew.angle", "slew.rate", "slew.rate.cmd", "luff.angle", "rope.length",
-    "boom.head.deflection.x", "boom.head.deflection.y", "boom.head.deflection.z",
-    "boom.head.pos.x", "boom.head.pos.y", "boom.head.pos.z",
-    "payload.pos.x", "payload.pos.y", "payload.pos.z", "payload.swing.x", "payload.swing.y",
-    "payload.offset", "rope.tension", "slew.torque", "luff.torque", "hoist.force")] + \
-    [("wind", v) for v in ("head.speed", "payload.speed", "head.vel.x", "head.vel.y",
-                           "payload.vel.x", "payload.vel.y")]
-
 
 def get_scenario(name: str) -> Scenario:
     try:

@@ -40,6 +40,15 @@ def plot_results(data: dict, out_dir: Path, name: str) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     t = np.asarray(data["time"])
     panels = [(k, v) for k, v in PANELS.items() if any(c in data for c, _, _ in v[1])]
+    if not panels:                  # another system: one panel per component, as recorded
+        by_comp: dict[str, list] = {}
+        for c in data:
+            if c != "time":
+                by_comp.setdefault(c.partition(".")[0], []).append(
+                    (c, c.partition(".")[2], lambda v: v))
+        panels = [(comp, (comp, cols[:8], "value (SI)")) for comp, cols in by_comp.items()]
+    if not panels:
+        return []
     paths = []
 
     def draw(ax, title, lines, ylabel):

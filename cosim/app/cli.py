@@ -17,57 +17,142 @@ keeps every row reached), 2 bad usage.
 from __future__ import annotations
 
 import argparse
+import math
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 __all__ = ["main", "entry"]
 
 
+class UsageError(Exception):
+    """Bad user input: one line on stderr, exit status 2."""
+
+
 def _value(text: str):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return text
+    """An override's value as written: an integer literal stays an int (the FMU refuses it
+    for a Real if it must), a number a float, true/false a bool."""
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        return float(t)
+    except ValueError:
+        pass
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    raise UsageError(f"--set value {text!r} is not a number or true/false")
+
+
+class _Interrupts:
+    """SIGINT and SIGTERM set a flag instead of raising inside whatever code runs (the FMUs'
+    included); a step hook ends the run at the next step, so every row so far is kept, every
+    FMU freed, every temporary folder removed. Exit 130 (Ctrl-C) or 143 (SIGTERM)."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __enter__(self):
+        import signal
+
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:                    # not the main thread
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:               # a second Ctrl-C: give up at once
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def hook(self, execution) -> bool:
+        return self.signal is None
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    @property
+    def exit_code(self) -> int:
+        import signal
+
+        return 128 + int(self.signal) if self.signal is not None else 0
+
+
+def _holds_scenario(ssp: str, name: str) -> bool:
+    """Whether the SSP ``ssp`` can run the scenario ``name`` (it has the scenario's parameter
+    set and driven component): the project's own SSP, wherever it was copied."""
+    from ..engine.system import load_system
+    from .scenarios import get_scenario
+
+    sc = get_scenario(name)
+    system = load_system(Path(ssp))
+    try:
+        return sc.parameter_set in system.parameter_sets and sc.driven in system.components
+    finally:
+        system.close()
 
 
 def _cmd_run(a) -> int:
-    from .observers import read_csv
+    from ..engine.observers import read_csv
     from .run import run
     from .scenarios import get_scenario
-    from .summary import format_summary, summarize
+    from .summary import COLUMNS, format_summary, summarize
 
     overrides = {}
     for item in a.set or []:
         name, eq, value = item.partition("=")
-        if not eq:
-            raise SystemExit(f"--set {item!r}: expected component.variable=value")
-        overrides[name] = _value(value)
+        if not eq or "." not in name:
+            raise UsageError(f"--set {item!r}: expected component.variable=value")
+        overrides[name.strip()] = _value(value)
     drives = {k: v for k, v in (("slew.rate.cmd", a.slew), ("luff.rate.cmd", a.luff),
                                 ("hoist.rate.cmd", a.hoist)) if v is not None}
+    scenario = a.scenario
+    if scenario is None:
+        scenario = "paper-slew-50t" if not a.ssp or _holds_scenario(a.ssp, "paper-slew-50t") \
+            else None
+    if scenario is None and drives:
+        drives = {f"crane.{k}": v for k, v in drives.items()}
     out = Path(a.out)
-    res = run(a.scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
-              step=a.step, output_interval=a.output_interval, out_dir=out,
-              overrides=overrides, drives=drives, seed=a.seed, plots=not a.no_plots,
-              progress=None if not a.no_progress else False)
-    rate = res.reached / res.wall_time if res.wall_time > 0 else float("nan")
-    print(f"{a.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
+    record = [c.strip() for c in a.record.split(",") if c.strip()] if a.record else None
+    with _Interrupts() as intr:
+        res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
+                  step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
+                  record=record, keep=COLUMNS, overrides=overrides, drives=drives,
+                  seed=a.seed, plots=not a.no_plots,
+                  progress=None if not a.no_progress else False, hooks=[intr.hook])
+    rate = (res.reached - res.start_time) / res.wall_time if res.wall_time > 0 else math.nan
+    print(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
           f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
     if res.csv:
         print(f"results: {res.csv}")
     for p in res.plots:
         print(f"plot:    {p}")
+    if intr.signal is not None:
+        print(f"interrupted at t = {res.reached:g} s; "
+              + (f"{res.csv} keeps every row recorded" if res.csv else "nothing recorded"),
+              file=sys.stderr)
+        return intr.exit_code
     if res.error is not None:
         print(f"STOPPED at t = {res.error.time:.6g} s by {res.error.component}: "
               f"{res.error.status}: {res.error.message}\n"
-              f"the CSV keeps the {len(res.data['time'])} rows recorded up to t = "
-              f"{res.reached:g} s", file=sys.stderr)
+              + (f"{res.csv} keeps the rows recorded up to t = {res.reached:g} s"
+                 if res.csv else "no row was recorded"), file=sys.stderr)
         return 1
-    sc = get_scenario(a.scenario)
+    if scenario is None:
+        return 0
+    sc = get_scenario(scenario)
+    if not all(c in res.data for c in COLUMNS):
+        return 0                                  # --record without what the summary needs
     baseline = None
     note = ""
     if sc.baseline:
@@ -77,23 +162,23 @@ def _cmd_run(a) -> int:
         else:
             note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
                     "increments over the windless case)")
-    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters), note))
+    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters, res.ssp), note))
     return 0
 
 
 def _cmd_list(a) -> int:
-    from .run import DEFAULT_SSP, ensure_built
+    from ..engine.system import load_system
+    from .run import default_ssp
     from .scenarios import SCENARIOS
-    from .system import load_system
 
     what = a.what
-    if what in ("scenarios", None):
+    if what in ("scenarios", None) and not a.ssp:
         print("scenarios:")
         for s in SCENARIOS.values():
             drives = ", ".join(f"{k}={v}" for k, v in s.drives.items())
             print(f"  {s.name:16s} {s.description}; {drives}; stop {s.stop_time:g} s")
     if what in ("parameter-sets", "variables", None):
-        system = load_system(ensure_built(Path(a.ssp) if a.ssp else DEFAULT_SSP))
+        system = load_system(Path(a.ssp) if a.ssp else default_ssp())
         try:
             if what in ("parameter-sets", None):
                 print("parameter sets (in the SSP):")
@@ -118,7 +203,7 @@ def _cmd_list(a) -> int:
 
 
 def _cmd_plot(a) -> int:
-    from .observers import read_csv
+    from ..engine.observers import read_csv
     from .plots import plot_results
 
     csv = Path(a.csv)
@@ -133,18 +218,31 @@ def _cmd_build(a) -> int:
     return subprocess.call([sys.executable, "-m", "cosim.build", "--out", a.out])
 
 
+def _cmd_cache(a) -> int:
+    from ..build.cache import cached_ssp, ensure_built
+
+    print(ensure_built() if a.build else cached_ssp())
+    return 0
+
+
 def main(argv=None) -> int:
     from .scenarios import SCENARIOS
 
     ap = argparse.ArgumentParser(prog="crane-cosim", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd")
     r = sub.add_parser("run", help="run a scenario through the SSP")
-    r.add_argument("scenario", nargs="?", default="paper-slew-50t",
-                   help=f"one of {sorted(SCENARIOS)} (default paper-slew-50t)")
+    r.add_argument("scenario", nargs="?", default=None,
+                   help=f"one of {sorted(SCENARIOS)} (default paper-slew-50t; with another "
+                        "--ssp than the project's and no scenario: that SSP as it is, with its "
+                        "default parameter binding and no drives)")
     r.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
     r.add_argument("--step", type=float, default=0.01, help="communication step [s]")
     r.add_argument("--output-interval", type=float, default=0.05, help="recording interval [s]")
     r.add_argument("--out", default="results", help="output folder (default results/)")
+    r.add_argument("--name", help="result file stem (default: the scenario's name)")
+    r.add_argument("--record", metavar="COMP.VAR,...",
+                   help="variables to record (default: the scenario's list, or every output "
+                        "of another SSP)")
     r.add_argument("--no-plots", action="store_true", help="write the CSV only")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--seed", type=int, help="seed of the wind turbulence")
@@ -154,7 +252,8 @@ def main(argv=None) -> int:
     r.add_argument("--luff", metavar="PROFILE", help="luffing rate command profile [rad/s]")
     r.add_argument("--hoist", metavar="PROFILE", help="hoist rate command profile [m/s]")
     r.add_argument("--parameter-set", help="parameter set of the SSP (default: the scenario's)")
-    r.add_argument("--ssp", help="SSP package (default build/CraneWind.ssp, built if missing)")
+    r.add_argument("--ssp", help="SSP package (default: the project's, built into the user "
+                                 "cache on first use; `crane-cosim cache` prints where)")
     li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
     li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"])
     li.add_argument("--ssp")
@@ -163,15 +262,21 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="folder for the PNGs (default: beside the CSV)")
     b = sub.add_parser("build", help="build the FMUs and the SSP")
     b.add_argument("--out", default="build")
+    c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
+    c.add_argument("--build", action="store_true")
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
     try:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
-                "build": _cmd_build}[a.cmd](a)
-    except (KeyError, ValueError, FileNotFoundError) as e:
+                "build": _cmd_build, "cache": _cmd_cache}[a.cmd](a)
+    except KeyboardInterrupt:
+        print("crane-cosim: interrupted", file=sys.stderr)
+        return 130
+    except (UsageError, KeyError, ValueError, TypeError, OSError, zipfile.BadZipFile,
+            ET.ParseError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"crane-cosim: {msg}", file=sys.stderr)
+        print(f"crane-cosim: {' '.join(str(msg).split())}", file=sys.stderr)
         return 2
 
 

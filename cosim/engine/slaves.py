@@ -26,6 +26,9 @@ class SlaveError(RuntimeError):
         self.component, self.time, self.status, self.message = component, time, status, message
         super().__init__(f"{component} at t = {time:.6g} s: {status}: {message}")
 
+    def __reduce__(self):               # survives pickling (an ensemble gathers it)
+        return (type(self), (self.component, self.time, self.status, self.message))
+
 
 class Slave(Protocol):
     """What the algorithm needs from a component."""
@@ -45,6 +48,11 @@ class Slave(Protocol):
     def set_reals(self, refs, values: Sequence[float]) -> None: ...
     def get_reals(self, refs) -> list[float]: ...
     def step(self, t: float, h: float) -> None: ...
+    def get_state(self): ...
+    def set_state(self, state) -> None: ...
+    def free_state(self, state) -> None: ...
+    def serialize_state(self, state) -> bytes: ...
+    def deserialize_state(self, data: bytes): ...
     def close(self) -> None: ...
 
 
@@ -197,6 +205,25 @@ class FMUSlave:
         if status > 1:
             self._fail(f"step from t = {t:.6g} s by {h:g} s", status, n)
 
+    # -- state (FMI 2.0 get/set/serialize FMU state) ------------------------------------------
+    def get_state(self):
+        """A new FMU state of the instance (free it with :meth:`free_state`)."""
+        return self._call("get FMU state", self.fmu.getFMUstate)
+
+    def set_state(self, state) -> None:
+        self._call("set FMU state", lambda: self.fmu.setFMUstate(state))
+
+    def free_state(self, state) -> None:
+        self._call("free FMU state", lambda: self.fmu.freeFMUstate(state))
+
+    def serialize_state(self, state) -> bytes:
+        return bytes(self._call("serialize FMU state",
+                                lambda: self.fmu.serializeFMUstate(state)))
+
+    def deserialize_state(self, data: bytes):
+        return self._call("deserialize FMU state",
+                          lambda: self.fmu.deSerializeFMUstate(bytes(data)))
+
     def _fail(self, what: str, status: int, since: int):
         """Raise the SlaveError for FMI status ``status`` with the messages logged since
         message number ``since``."""
@@ -281,6 +308,30 @@ class PythonSlave:
             raise SlaveError(self.name, t, "discard", "the step was refused")
         self._out.update(out)
         self.t = t + h
+
+    def get_state(self):
+        import copy
+
+        return copy.deepcopy((self._in, self._out, self._params, self._init, self.t))
+
+    def set_state(self, state):
+        import copy
+
+        self._in, self._out, self._params, self._init, self.t = copy.deepcopy(state)
+
+    def free_state(self, state):
+        pass
+
+    def serialize_state(self, state) -> bytes:
+        import json
+
+        return json.dumps(state).encode()
+
+    def deserialize_state(self, data):
+        import json
+
+        i, o, p, init, t = json.loads(bytes(data))
+        return (i, o, p, bool(init), float(t))
 
     def close(self):
         pass

@@ -6,9 +6,14 @@ import math
 
 import numpy as np
 
+from ..engine.observers import MemoryRecorder
 from .scenarios import Scenario
 
-__all__ = ["summarize", "format_summary"]
+__all__ = ["summarize", "format_summary", "COLUMNS"]
+
+#: the recorded columns the summary reads (all a run must keep in memory for it)
+COLUMNS = ["crane.rope.length", "crane.boom.head.deflection.z", "crane.payload.swing.x",
+           "crane.payload.swing.y", "crane.payload.pos.x", "crane.payload.pos.y"]
 
 
 def _peak_deg(data, col):
@@ -16,12 +21,14 @@ def _peak_deg(data, col):
 
 
 def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
-              parameters: dict | None = None) -> list[tuple]:
+              parameters: dict | None = None, ssp=None) -> list[tuple]:
     """Rows ``(quantity, ours, paper model, ADAMS)`` for the quantities the paper reports for
     ``sc``; ``baseline`` is the recorded data of ``sc.baseline`` (the same case without
     wind), needed for the wind increments; ``parameters`` the applied parameter values
-    ``{component: {variable: value}}``, needed for the static wind shift."""
+    ``{component: {variable: value}}`` and ``ssp`` the system, needed for the static wind
+    shift."""
     rows = []
+    static = None
     t = data["time"]
     for q, (paper, adams) in sc.paper.items():
         ours = math.nan
@@ -37,10 +44,12 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
             ours = _peak_deg(data, "crane.payload.swing.x")
         elif q == "peak swing, slewing plane [deg]":
             ours = _peak_deg(data, "crane.payload.swing.y")
-        elif q.startswith("boom-head equilibrium shift") and parameters:
-            ours = 1e3 * static_wind_response(parameters)[0]
-        elif q.startswith("static payload offset under the mean wind") and parameters:
-            ours = 1e3 * static_wind_response(parameters)[1]
+        elif q.startswith("boom-head equilibrium shift") and parameters and ssp:
+            static = static or static_wind_response(ssp, parameters)
+            ours = 1e3 * static[0]
+        elif q.startswith("static payload offset under the mean wind") and parameters and ssp:
+            static = static or static_wind_response(ssp, parameters)
+            ours = 1e3 * static[1]
         elif baseline is not None and len(baseline["time"]) == len(t):
             if q == "increase of peak swing, luffing plane [deg]":
                 ours = _peak_deg(data, "crane.payload.swing.x") - \
@@ -56,30 +65,28 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
     return rows
 
 
-def static_wind_response(parameters: dict) -> tuple[float, float]:
+def static_wind_response(ssp, parameters: dict) -> tuple[float, float]:
     """``(uz shift, payload offset)`` in m of the static equilibrium under the mean wind of
-    ``parameters`` against none, at the start slew angle: the static part of the paper's
-    'equilibrium shifted downward' and of its payload offset. The mean speed at each body is
-    the wind model's profile at the body's static height."""
-    from crane_fmu import CraneParameters, static_equilibrium
-    from crane_fmu.interface import SOLVER_DEFAULTS
-    from wind_fmu import WindParameters, profile_speed
+    ``parameters`` against none: the static part of the paper's 'equilibrium shifted
+    downward' and of its payload offset. Computed by the FMUs themselves: the system is
+    initialised (the crane starts in static equilibrium under the wind inputs of its
+    initialisation, the heights and the wind iterated to agree) once with the mean wind on
+    from the start and no turbulence, once without wind."""
+    from ..engine.execution import Execution
 
-    crane = {k: v for k, v in parameters.get("crane", {}).items() if k not in SOLVER_DEFAULTS}
-    p = CraneParameters.from_fmi(crane)
-    w = WindParameters.from_fmu_values(parameters.get("wind", {}))
-    x0 = static_equilibrium(p)
-    cb, sb = math.cos(p.luff_angle_start), math.sin(p.luff_angle_start)
-    z_head = (p.boom_length + x0[0]) * sb + x0[2] * cb
-    z_pay = z_head - (p.rope_length_start + x0[3])
-    vh = profile_speed(z_head, w.mean_speed, w.reference_height, w.profile_exponent)
-    vp = profile_speed(z_pay, w.mean_speed, w.reference_height, w.profile_exponent)
-    c, s = math.cos(w.mean_direction), math.sin(w.mean_direction)
-    wind = (vh * c, vh * s, vp * c, vp * s)
-    xw = static_equilibrium(p, wind=wind)
-    L = p.rope_length_start + xw[3]
-    lean = L * math.sqrt(1.0 - (math.cos(xw[4]) * math.cos(xw[5])) ** 2)
-    return xw[2] - x0[2], lean
+    def start(wind: dict) -> tuple[float, float]:
+        params = {c: {**v, **(wind if c == "wind" else {})} for c, v in parameters.items()}
+        with Execution.from_ssp(ssp, parameters=params) as ex:
+            rec = MemoryRecorder()
+            ex.add_observer(rec, ["crane.boom.head.deflection.z", "crane.payload.offset"])
+            ex.initialize()
+            d = rec.arrays()
+        return float(d["crane.boom.head.deflection.z"][0]), float(d["crane.payload.offset"][0])
+
+    t0 = 0.0
+    uz_w, off_w = start({"onset.time": t0, "onset.ramp": 0.0, "turbulence.intensity": 0.0})
+    uz_0, _ = start({"mean.speed": 0.0})
+    return uz_w - uz_0, off_w
 
 
 def format_summary(sc: Scenario, rows: list[tuple], note: str = "") -> str:

@@ -1,0 +1,294 @@
+"""Fixed-step co-simulation algorithm (Jacobi): the data flow between slaves, manipulators and
+observers. It knows no component by name: what it moves is given by the connections, the
+manipulators (:mod:`.manipulators`) and the observers (:mod:`.observers`).
+
+Initialisation. Every slave is set up at the start time and enters initialization mode; its
+parameters are set; then the connections are propagated (outputs read in initialization
+mode, written to the connected inputs) until no value changes (at most
+``init_iterations`` sweeps, so a cycle like crane heights -> wind -> crane loads converges to
+a consistent start); then every slave exits initialization mode and the connections are
+propagated once more. FMUs that compute their outputs in initialization mode from what was
+set (ours do) make this meaningful.
+
+Stepping: Jacobi. At ``t_k = t0 + k h`` (time from the integer step count ``k``) the
+manipulators' sources write the slaves' non-connected inputs, input filters see what is
+about to be written, then every slave steps ``[t_k, t_k + h]`` with the inputs it has
+(connected values from ``t_k``), then the connected outputs at ``t_k + h`` (through the
+output filters) are moved to the inputs and the observers sample. Why Jacobi: it lets every
+slave step concurrently (distributed and real-time engines), its result does not depend on
+the order of the slaves, and it is libcosim's fixed-step algorithm too, so the two engines
+agree closely; for weakly coupled systems such as the crane and its wind the one-step lag
+costs nothing measurable (the tests compare against the monolithic solution).
+
+Per step and slave the algorithm makes one ``set_reals``, one ``step`` and, if the slave
+feeds a connection, one ``get_reals``: the fewest FMI calls the data flow allows.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from .manipulators import Manipulator
+from .observers import Observer
+from .slaves import Slave
+
+__all__ = ["FixedStepJacobi"]
+
+
+class FixedStepJacobi:
+    """Step ``slaves`` (name -> Slave) coupled by ``connections`` at a fixed step ``h``."""
+
+    def __init__(self, slaves: dict[str, Slave], connections, step: float,
+                 start_time: float = 0.0, init_iterations: int = 10):
+        if not step > 0:
+            raise ValueError(f"communication step {step!r} must be > 0")
+        self.slaves = slaves
+        self.connections = list(connections)
+        self.h = float(step)
+        self.t0 = float(start_time)
+        self.init_iterations = init_iterations
+        self.manipulators: list = []
+        self.observers: list[tuple[Observer, int, list[tuple[str, str]]]] = []
+        self._obs: list = []
+        self._planned = False
+        self.k = 0
+
+    # -- set-up -------------------------------------------------------------------------
+    def add_manipulator(self, m: Manipulator) -> None:
+        if self._planned:
+            raise RuntimeError("manipulators are added before initialization")
+        self.manipulators.append(m)
+
+    def add_observer(self, obs: Observer, columns: list[tuple[str, str]], every: int = 1):
+        """Sample ``columns`` ((slave, variable) pairs) every ``every`` steps (and at t0)."""
+        if self._planned:
+            raise RuntimeError("observers are added before initialization")
+        for s, v in columns:
+            self._slave(s).refs([v])                      # fail early on unknown names
+        self.observers.append((obs, max(1, int(every)), list(columns)))
+
+    def _slave(self, name):
+        try:
+            return self.slaves[name]
+        except KeyError:
+            raise KeyError(f"unknown component {name!r}; valid: {sorted(self.slaves)}") from None
+
+    def _plan(self):
+        """Index the data flow: one input buffer per slave, where every source output and
+        manipulator value lands; the filters' slots; the observers' reads."""
+        self._in_names = {n: [] for n in self.slaves}
+        for c in self.connections:
+            self._slave(c.source)
+            self._slave(c.target)
+            if c.input in self._in_names[c.target]:
+                raise ValueError(f"{c.target}.{c.input} is connected more than once")
+            self._in_names[c.target].append(c.input)
+        self._man_slots = []
+        for m in self.manipulators:
+            if not hasattr(m, "inputs"):
+                continue
+            slots = []
+            for s, v in m.inputs():
+                self._slave(s)
+                names = self._in_names[s]
+                if v in names:
+                    raise ValueError(f"{s}.{v} is both connected and manipulated"
+                                     if any(c.target == s and c.input == v
+                                            for c in self.connections)
+                                     else f"{s}.{v} has more than one source manipulator")
+                names.append(v)
+                slots.append((s, len(names) - 1))
+            self._man_slots.append((m, slots))
+        # input filters: on inputs that have a source (connection or manipulator) or on
+        # inputs of their own (written only by the filter, starting from 0.0)
+        self._in_filters = []
+        for m in self.manipulators:
+            if not hasattr(m, "input_filters"):
+                continue
+            slots = []
+            for s, v in m.input_filters():
+                self._slave(s)
+                names = self._in_names[s]
+                if v not in names:
+                    names.append(v)
+                slots.append((s, names.index(v)))
+            self._in_filters.append((m, slots))
+        self._in_refs = {n: self.slaves[n].refs(v) for n, v in self._in_names.items() if v}
+        self._in_buf = {n: [0.0] * len(v) for n, v in self._in_names.items() if v}
+        # output filters: (slave, output) -> slot in self._ovals (what the system sees)
+        self._out_filters = []
+        self._ofilt_index: dict[tuple[str, str], int] = {}
+        by_slave: dict[str, list[str]] = {}
+        for m in self.manipulators:
+            if not hasattr(m, "output_filters"):
+                continue
+            idx = []
+            for s, v in m.output_filters():
+                self._slave(s).refs([v])
+                key = (s, v)
+                if key not in self._ofilt_index:
+                    self._ofilt_index[key] = len(self._ofilt_index)
+                    by_slave.setdefault(s, []).append(v)
+                idx.append(self._ofilt_index[key])
+            self._out_filters.append((m, idx))
+        self._ovals = [0.0] * len(self._ofilt_index)
+        self._ofilt_reads = [(self.slaves[s], self.slaves[s].refs(vs),
+                              [self._ofilt_index[(s, v)] for v in vs])
+                             for s, vs in by_slave.items()]
+        self._out = []                      # (slave, refs, [(target, slot, filter slot)])
+        by_source: dict[str, list] = {}
+        for c in self.connections:
+            slot = self._in_names[c.target].index(c.input)
+            by_source.setdefault(c.source, []).append((c.output, c.target, slot))
+        for src, items in by_source.items():
+            refs = self.slaves[src].refs([o for o, _, _ in items])
+            self._out.append((self.slaves[src], refs,
+                              [(t, s, self._ofilt_index.get((src, o))) for o, t, s in items]))
+        self._obs = []
+        plans = {}
+        for obs, every, cols in self.observers:
+            key = tuple(cols)
+            if key not in plans:
+                groups: dict[str, list] = {}
+                for i, (s, v) in enumerate(cols):
+                    groups.setdefault(s, []).append((i, v))
+                plans[key] = ([(self.slaves[s], self.slaves[s].refs([v for _, v in g]),
+                                [i for i, _ in g]) for s, g in groups.items()],
+                              [(i, self._ofilt_index[c]) for i, c in enumerate(cols)
+                               if c in self._ofilt_index])
+            self._obs.append((obs, every, plans[key], [f"{s}.{v}" for s, v in cols]))
+        self._planned = True
+
+    def _filter_outputs(self, t):
+        """What the system sees of the filtered outputs at ``t``."""
+        if not self._out_filters:
+            return
+        ov = self._ovals
+        for slave, refs, idx in self._ofilt_reads:
+            for i, v in zip(idx, slave.get_reals(refs)):
+                ov[i] = v
+        for m, idx in self._out_filters:
+            for i, v in zip(idx, m.filter_outputs(t, [ov[i] for i in idx])):
+                ov[i] = float(v)
+
+    def _transfer(self) -> bool:
+        """Move every connected output to its input buffer; True if a value changed."""
+        changed = False
+        buf = self._in_buf
+        ov = self._ovals
+        for slave, refs, dests in self._out:
+            vals = slave.get_reals(refs)
+            for v, (tgt, slot, f) in zip(vals, dests):
+                if f is not None:
+                    v = ov[f]
+                b = buf[tgt]
+                if b[slot] != v:
+                    b[slot] = v
+                    changed = True
+        return changed
+
+    def _push_inputs(self, t):
+        buf = self._in_buf
+        if self._in_filters:
+            # filters see (and change) a copy: the buffers keep what sources and connections
+            # gave, so a filter that ends restores the true values at once
+            buf = {n: list(b) for n, b in buf.items()}
+            for m, slots in self._in_filters:
+                vals = m.filter_inputs(t, self.h, [buf[s][i] for s, i in slots])
+                for v, (s, i) in zip(vals, slots):
+                    buf[s][i] = float(v)
+        for name, refs in self._in_refs.items():
+            self.slaves[name].set_reals(refs, buf[name])
+
+    def _apply_manipulators(self, t):
+        for m, slots in self._man_slots:
+            for v, (s, slot) in zip(m.values(t, self.h), slots):
+                self._in_buf[s][slot] = v
+
+    def _observe(self, t):
+        rows = {}                      # observers of the same columns share one read
+        ov = self._ovals
+        for obs, every, plan, cols in self._obs:
+            if self.k % every:
+                continue
+            key = id(plan)
+            row = rows.get(key)
+            if row is None:
+                row = [0.0] * len(cols)
+                reads, filtered = plan
+                for slave, refs, idx in reads:
+                    for i, v in zip(idx, slave.get_reals(refs)):
+                        row[i] = v
+                for i, f in filtered:
+                    row[i] = ov[f]
+                rows[key] = row
+            obs.sample(t, row)
+
+    def initialize(self, parameters: dict[str, dict] | None = None) -> None:
+        """Set up, set ``parameters`` ({slave: {variable: value}}), propagate, initialise."""
+        parameters = parameters or {}
+        unknown = sorted(set(parameters) - set(self.slaves))
+        if unknown:
+            raise KeyError(f"parameters for unknown component(s) {unknown}; valid: "
+                           f"{sorted(self.slaves)}")
+        self._plan()
+        for name, s in self.slaves.items():
+            s.setup(self.t0)
+            s.enter_initialization()
+            s.set_parameters(parameters.get(name, {}))
+        self._apply_manipulators(self.t0 - self.h)       # commands in force at t0
+        self._push_inputs(self.t0 - self.h)
+        for _ in range(self.init_iterations):
+            self._filter_outputs(self.t0)
+            if not self._transfer():
+                break
+            self._push_inputs(self.t0 - self.h)
+        for s in self.slaves.values():
+            s.exit_initialization()
+        self._filter_outputs(self.t0)
+        self._transfer()
+        self.k = 0
+        for obs, _, _, cols in self._obs:
+            obs.start(cols)
+        self._observe(self.t0)
+
+    # -- stepping -----------------------------------------------------------------------
+    def step(self) -> float:
+        """One communication step; returns the new time."""
+        t = self.t0 + self.k * self.h
+        self._apply_manipulators(t)
+        self._push_inputs(t)
+        h = self.h
+        for s in self.slaves.values():
+            s.step(t, h)
+        t1 = self.t0 + (self.k + 1) * h
+        self._filter_outputs(t1)
+        self._transfer()
+        self.k += 1
+        self._observe(t1)
+        return t1
+
+    @property
+    def time(self) -> float:
+        return self.t0 + self.k * self.h
+
+    # -- state ---------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """The algorithm's own state: the step count, the input buffers (the connected values
+        the next step uses) and the filtered outputs."""
+        return {"k": self.k, "inputs": {n: list(b) for n, b in self._in_buf.items()},
+                "filtered": list(self._ovals)}
+
+    def set_state(self, state: dict) -> None:
+        if set(state["inputs"]) != set(self._in_buf) or any(
+                len(state["inputs"][n]) != len(b) for n, b in self._in_buf.items()):
+            raise ValueError("the saved state is of another system (its inputs differ)")
+        self.k = int(state["k"])
+        for n, b in state["inputs"].items():
+            self._in_buf[n][:] = [float(v) for v in b]
+        self._ovals[:] = [float(v) for v in state["filtered"]]
+
+    def finish(self) -> None:
+        """Finish every observer added (also when initialisation never completed)."""
+        for obs, _, _ in self.observers:
+            obs.finish()
