@@ -90,14 +90,17 @@ class _Interrupts:
 
 def _holds_scenario(ssp: str, name: str) -> bool:
     """Whether the SSP ``ssp`` can run the scenario ``name`` (it has the scenario's parameter
-    set and driven component): the project's own SSP, wherever it was copied."""
+    set and driven component, whose driven inputs are open): the project's own SSP, wherever
+    it was copied."""
     from ..engine.system import load_system
     from .scenarios import get_scenario
 
     sc = get_scenario(name)
     system = load_system(Path(ssp))
     try:
-        return sc.parameter_set in system.parameter_sets and sc.driven in system.components
+        connected = {(c.target, c.input) for c in system.connections}
+        return (sc.parameter_set in system.parameter_sets and sc.driven in system.components
+                and not any((sc.driven, k) in connected for k in sc.drives))
     finally:
         system.close()
 

@@ -1,0 +1,225 @@
+"""The execution core (cosim.engine.Execution) driven from a script: observers,
+manipulators (sources, input and output filters), per-step hooks, simulate_until, state
+save/restore of the whole system, close; with Python slaves and with the real FMUs."""
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from cosim.engine import (Connection, Execution, InputProfiles, MemoryRecorder, PythonSlave,
+                          SlaveError)
+
+
+# --- a small system of Python slaves --------------------------------------------------------
+
+def pair():
+    """a integrates its input u (y' = u, explicit Euler), b doubles: y -> x, z = 2 x."""
+    state = {"y": 0.0}
+
+    def step_a(t, h, u):
+        state["y"] += h * u["u"]
+        return {"y": state["y"]}
+
+    a = PythonSlave("a", {"u": 0.0}, {"y": 0.0}, step_a)
+    b = PythonSlave("b", {"x": 0.0}, {"z": 0.0}, lambda t, h, u: {"z": 2.0 * u["x"]},
+                    outputs0=lambda u, p: {"z": 2.0 * u["x"]})
+    return {"a": a, "b": b}, [Connection("a", "y", "b", "x")]
+
+
+class Recorder:
+    """An observer of the script's own."""
+
+    def __init__(self):
+        self.started, self.rows, self.finished = None, [], 0
+
+    def start(self, columns):
+        self.started = list(columns)
+
+    def sample(self, t, row):
+        self.rows.append((t, *row))
+
+    def finish(self):
+        self.finished += 1
+
+
+class Ramp:
+    """A source manipulator of the script's own: u = t (at the step start)."""
+
+    def inputs(self):
+        return [("a", "u")]
+
+    def values(self, t, h):
+        return [t]
+
+
+def test_a_scripts_observer_manipulator_and_hook_run_once_per_step():
+    slaves, conns = pair()
+    ex = Execution(slaves, conns, step=0.5)
+    rec, calls = Recorder(), []
+    ex.add_observer(rec, ["a.y", "b.z"])
+    ex.add_manipulator(Ramp())
+    ex.add_step_hook(lambda e: calls.append(e.time))
+    with ex:
+        assert ex.simulate_until(2.0) == 2.0
+    assert calls == [0.5, 1.0, 1.5, 2.0]                       # once per step, after it
+    assert rec.started == ["a.y", "b.z"] and rec.finished == 1
+    # y_k+1 = y_k + h t_k (Euler of y' = t): 0, 0, .25, .75, 1.5
+    ys = [r[1] for r in rec.rows]
+    assert ys == pytest.approx([0.0, 0.0, 0.25, 0.75, 1.5])
+    zs = [r[2] for r in rec.rows]                      # Jacobi: b steps with y from t_k
+    assert zs[1:] == pytest.approx([2 * y for y in ys[:-1]])
+    assert [r[0] for r in rec.rows] == [0.0, 0.5, 1.0, 1.5, 2.0]
+
+
+def test_a_hook_returning_false_ends_simulate_until_and_time_comes_from_the_step_count():
+    slaves, conns = pair()
+    ex = Execution(slaves, conns, step=0.1)
+    ex.add_step_hook(lambda e: e.step_count != 3)
+    with ex:
+        assert ex.simulate_until(1.0) == pytest.approx(0.3)
+        assert ex.step_count == 3
+        assert ex.simulate_until(0.7) == 0.1 * 7                # t0 + k h, not a sum
+        assert ex.steps_until(0.7) == 0
+
+
+def test_filters_change_what_the_system_sees_not_the_slaves_own_value():
+    slaves, conns = pair()
+
+    class Clamp:                                    # input filter: |u| <= 0.4
+        def input_filters(self):
+            return [("a", "u")]
+
+        def filter_inputs(self, t, h, values):
+            return [max(-0.4, min(0.4, v)) for v in values]
+
+    class Offset:                                   # output filter on a.y: +10
+        def output_filters(self):
+            return [("a", "y")]
+
+        def filter_outputs(self, t, values):
+            return [v + 10.0 for v in values]
+
+    ex = Execution(slaves, conns, step=0.5)
+    rec = MemoryRecorder()
+    ex.add_observer(rec, ["a.y", "b.x", "a.u"])
+    ex.add_manipulator(Ramp())
+    ex.add_manipulator(Clamp())
+    ex.add_manipulator(Offset())
+    with ex:
+        ex.simulate_until(2.0)
+        own_y = slaves["a"].get_reals(["y"])[0]
+    d = rec.arrays()
+    # u = min(t, 0.4) at t = 0, .5, 1, 1.5 -> y = 0, 0, .2, .4, .6 (own value)
+    assert own_y == pytest.approx(0.6)
+    assert d["a.y"] == pytest.approx(np.array([0.0, 0.0, 0.2, 0.4, 0.6]) + 10.0)  # seen
+    assert d["b.x"][1:] == pytest.approx(d["a.y"][:-1])  # b steps with the filtered value
+    assert np.all(d["a.u"] <= 0.4)
+
+
+def test_simulate_until_twice_gives_the_rows_of_one_call(fmus):
+    def rows(splits):
+        with Execution.from_ssp(fmus["SSP"], parameter_set="paper-slew-10t") as ex:
+            rec = MemoryRecorder()
+            ex.add_observer(rec, ["crane.payload.swing.y", "crane.slew.angle",
+                                  "wind.head.speed"], every=5)
+            ex.add_manipulator(InputProfiles({("crane", "slew.rate.cmd"):
+                                              lambda t: 0.05 if t > 0.5 else 0.0}))
+            for t in splits:
+                ex.simulate_until(t)
+            return rec.arrays()
+
+    one, two = rows([3.0]), rows([1.37, 3.0])
+    assert len(one["time"]) == 61
+    for k in one:
+        np.testing.assert_array_equal(one[k], two[k])
+    assert np.max(np.abs(one["crane.payload.swing.y"])) > 1e-4      # it moved
+
+
+def test_state_of_the_whole_system_restores_bitwise_also_into_a_fresh_execution(fmus):
+    over = {"wind.onset.time": 0.0, "wind.turbulence.intensity": 0.2}
+    probe = {"crane": ["payload.swing.x", "payload.swing.y", "rope.tension"],
+             "wind": ["head.speed"]}
+
+    def make(log):
+        ex = Execution.from_ssp(fmus["SSP"], parameter_set="paper-wind-10t", overrides=over)
+        ex.add_manipulator(InputProfiles({("crane", "slew.rate.cmd"): lambda t: 0.03}))
+        refs = {s: ex.slaves[s].refs(v) for s, v in probe.items()}
+        ex.add_step_hook(lambda e: log.append(
+            (e.time, *[v for s, r in refs.items() for v in e.slaves[s].get_reals(r)])))
+        return ex
+
+    first = []
+    with make(first) as ex:
+        ex.simulate_until(1.0)
+        snap = ex.save_state()
+        blob = pickle.dumps((snap.time, snap.algorithm, ex.serialize_state(snap),
+                             snap.manipulators))
+        ex.simulate_until(2.0)
+        ex.restore_state(snap)
+        assert ex.time == 1.0 and ex.step_count == 100
+        ex.simulate_until(2.0)
+        ex.free_state(snap)
+    assert len(first) == 300 and first[200:] == first[100:200]
+    fresh_log = []
+    with make(fresh_log) as fresh:                   # a fresh execution, through bytes
+        fresh.initialize()
+        t, alg, slaves, mans = pickle.loads(blob)
+        fresh.restore_state(fresh.deserialize_state(t, alg, slaves, mans))
+        fresh.simulate_until(2.0)
+    assert fresh_log == first[100:200]
+    speeds = [r[4] for r in first[:200]]
+    assert max(speeds) - min(speeds) > 0.01          # turbulence was on
+
+
+def test_a_refusal_raises_a_named_error_and_close_still_frees(fmus):
+    ex = Execution.from_ssp(fmus["SSP"], parameter_set="paper-slew-50t")
+    ex.add_manipulator(InputProfiles({("crane", "slew.rate.cmd"):
+                                      lambda t: math.nan if t > 0.2 else 0.0}))
+    with pytest.raises(SlaveError) as e:
+        with ex:
+            ex.simulate_until(1.0)
+    assert e.value.component == "crane" and e.value.status == "discard"
+    assert e.value.time == pytest.approx(0.21, abs=0.011)
+    err = pickle.loads(pickle.dumps(e.value))                    # gathers across processes
+    assert (err.component, err.time, err.status, err.message) == \
+        (e.value.component, e.value.time, e.value.status, e.value.message)
+    with pytest.raises(RuntimeError, match="closed"):
+        ex.step()
+    ex.close()                                                   # twice is fine
+
+
+def test_misuse_is_refused_with_a_message():
+    slaves, conns = pair()
+    with pytest.raises(ValueError, match="finite number > 0"):
+        Execution(slaves, conns, step=0.0)
+    ex = Execution(slaves, conns, step=0.1)
+    with pytest.raises(ValueError, match="component.variable"):
+        ex.add_observer(Recorder(), ["ay"])
+    with pytest.raises(KeyError, match="valid"):
+        ex.add_observer(Recorder(), ["c.y"])
+    ex.initialize()
+    with pytest.raises(RuntimeError, match="before the execution is initialized"):
+        ex.add_manipulator(Ramp())
+    with pytest.raises(ValueError, match="finite"):
+        ex.simulate_until(math.inf)
+    ex.close()
+
+
+def test_the_readme_scripting_example_runs(fmus):
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"### Scripting the execution core.*?```python\n(.*?)```", readme,
+                      re.S).group(1)
+    assert len(block.strip().splitlines()) <= 14
+    code = block.replace("default_ssp()", repr(str(fmus["SSP"]))) + \
+        "\nimport numpy as np\nassert len(swing) == 2401 and np.abs(swing).max() > 1e-3\n" \
+        "print('ok')\n"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
