@@ -11,14 +11,20 @@ import numpy as np
 import pytest
 
 from cosim import run
+from cosim.app.profiles import csv_profile, paper_slew_signal, parse_profile
 from cosim.engine.algorithm import FixedStepJacobi
 from cosim.engine.manipulators import InputProfiles
 from cosim.engine.observers import CsvRecorder, MemoryRecorder, read_csv
-from cosim.app.profiles import csv_profile, paper_slew_signal, parse_profile
 from cosim.engine.slaves import PythonSlave, SlaveError
 from cosim.engine.system import Connection, load_system
-from crane_fmu import (CraneParameters, Held, SmoothRate, derive, drive_inputs,
-                       simulate_reference, static_equilibrium)
+from crane_fmu import (
+    CraneParameters,
+    Held,
+    derive,
+    drive_inputs,
+    simulate_reference,
+    static_equilibrium,
+)
 from crane_fmu.interface import SOLVER_DEFAULTS
 
 ROOT = Path(__file__).resolve().parents[1]

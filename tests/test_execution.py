@@ -8,9 +8,14 @@ import pickle
 import numpy as np
 import pytest
 
-from cosim.engine import (Connection, Execution, InputProfiles, MemoryRecorder, PythonSlave,
-                          SlaveError)
-
+from cosim.engine import (
+    Connection,
+    Execution,
+    InputProfiles,
+    MemoryRecorder,
+    PythonSlave,
+    SlaveError,
+)
 
 # --- a small system of Python slaves --------------------------------------------------------
 

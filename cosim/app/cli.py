@@ -83,7 +83,6 @@ class _Interrupts:
 
     @property
     def exit_code(self) -> int:
-        import signal
 
         return 128 + int(self.signal) if self.signal is not None else 0
 

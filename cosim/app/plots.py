@@ -71,7 +71,7 @@ def plot_results(data: dict, out_dir: Path, name: str) -> list[Path]:
         paths.append(p)
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.3 * len(panels)), sharex=True,
                              constrained_layout=True)
-    for ax, (key, (title, lines, ylabel)) in zip(np.atleast_1d(axes), panels):
+    for ax, (_, (title, lines, ylabel)) in zip(np.atleast_1d(axes), panels):
         draw(ax, title, lines, ylabel)
     np.atleast_1d(axes)[-1].set_xlabel("time [s]")
     fig.suptitle(name)

@@ -126,7 +126,6 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     label = name or (sc.name if sc else "run")
     stop = (sc.stop_time if sc else None) if stop_time is None else stop_time
-    own_ssp = ssp is None
     ssp_path = Path(ssp) if ssp else default_ssp()
     system = load_system(ssp_path)
     if stop is None:

@@ -26,8 +26,6 @@ feeds a connection, one ``get_reals``: the fewest FMI calls the data flow allows
 
 from __future__ import annotations
 
-from typing import Sequence
-
 from .manipulators import Manipulator
 from .observers import Observer
 from .slaves import Slave

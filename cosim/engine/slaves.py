@@ -82,9 +82,13 @@ class FMUSlave:
     def _open(self, fmu_path, logging: bool) -> None:
         from fmpy import extract, read_model_description
         from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
         from fmpy.logging import addLoggerProxy
 
         extract(str(fmu_path), unzipdir=self._dir)
@@ -164,20 +168,32 @@ class FMUSlave:
         self._call("exit initialization", self.fmu.exitInitializationMode)
 
     def set_parameters(self, values: dict) -> None:
+        """Set parameters by name, each with the setter of its declared type; a value of
+        another type is refused by name (no silent truncation of 8.9 to 8, no bool as 1)."""
         for name, value in values.items():
             v = self._var(name)
-            if v.type == "Real":
-                self._call(f"set {name}", lambda: self.fmu.setReal([v.valueReference],
-                                                                   [float(value)]))
-            elif v.type == "Integer":
-                self._call(f"set {name}", lambda: self.fmu.setInteger([v.valueReference],
-                                                                      [int(value)]))
-            elif v.type == "Boolean":
-                self._call(f"set {name}", lambda: self.fmu.setBoolean([v.valueReference],
-                                                                      [bool(value)]))
-            else:
-                self._call(f"set {name}", lambda: self.fmu.setString([v.valueReference],
-                                                                     [str(value)]))
+            self._call(f"set {name}", self._setter(v, name, value))
+
+    def _setter(self, v, name: str, value):
+        vr = [v.valueReference]
+        if v.type == "Real":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"{self.name}.{name} is Real, got {value!r}")
+            return lambda: self.fmu.setReal(vr, [float(value)])
+        if v.type == "Integer":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"{self.name}.{name} is Integer, got {value!r}")
+            if not -2**31 <= value < 2**31:
+                raise ValueError(f"{self.name}.{name} = {value} is outside the 32-bit range "
+                                 "of an FMI Integer")
+            return lambda: self.fmu.setInteger(vr, [value])
+        if v.type == "Boolean":
+            if not isinstance(value, bool):
+                raise TypeError(f"{self.name}.{name} is Boolean, got {value!r}")
+            return lambda: self.fmu.setBoolean(vr, [value])
+        if not isinstance(value, str):
+            raise TypeError(f"{self.name}.{name} is String, got {value!r}")
+        return lambda: self.fmu.setString(vr, [value])
 
     # The hot path calls the FMU's C functions directly with the preallocated arrays of a
     # handle (fmpy's FMU2Slave.setReal/getReal allocate and convert at every call); a status
