@@ -18,7 +18,7 @@ Building a set never raises: call :meth:`CraneParameters.validate` to get every 
 once, or :meth:`CraneParameters.check` to raise one :class:`ParameterError` (a
 ``ValueError``) that lists them all. The dynamic model validates the set it is given.
 
-The ``paper`` preset (:data:`PAPER`, MODEL.md section 5) is the 50 t slewing case of the
+The ``paper`` preset (:data:`PAPER`, docs/model.md section 10) is the 50 t slewing case of the
 source paper. The boom-head mass ``m_r`` and the boom-normal stiffness ``kz`` are calibrated
 from the paper's two static deflections (1000 mm unladen, 1767.3 mm with 50 t) through
 ``uz = -(m_r + m_q) g cos(beta) / kz``; everything the paper does not give is an assumption
@@ -59,7 +59,7 @@ def _p(default, fmi_name, unit, desc, source, low=None, high=None, low_open=Fals
     return field(default=default, metadata=meta)
 
 
-# --- the paper's calibration (MODEL.md section 5) -------------------------------------------
+# --- the paper's calibration (docs/model.md section 10) -------------------------------------
 _G = 9.81                      # m/s2, the value GB/T 3811 and the paper's era use
 _BETA_PAPER = math.radians(75.0)
 _UZ_UNLADEN = 1.0000           # m, boom-head Z deflection, payload on the ground (paper Fig. 7)
@@ -85,7 +85,7 @@ _M_R, _KZ = paper_calibration()
 class CraneParameters:
     """Every physical parameter of the boom-hoisting model (SI units).
 
-    Frames (MODEL.md section 1): global o-xyz at the turntable centre, z up; the slewing
+    Frames (docs/model.md section 2): global o-xyz at the turntable centre, z up; the slewing
     frame turns with the slew angle alpha about z; the boom frame has x3 along the boom,
     z3 normal to it in the luffing plane (up/back), y3 lateral.
     """
@@ -117,7 +117,7 @@ class CraneParameters:
     boom_stiffness_z: float = _p(
         _KZ, "boom.head.stiffness.z", "N/m",
         "boom-head stiffness kz normal to the boom in the luffing plane (z3)",
-        "calibrated: with m_r from the paper's two Z deflections (MODEL.md section 5)",
+        "calibrated: with m_r from the paper's two Z deflections (docs/model.md section 10)",
         low=0.0, low_open=True)
     boom_damping_ratio: float = _p(
         0.02, "boom.damping_ratio", "1",
@@ -249,7 +249,7 @@ def parameter_info() -> list[dict]:
     return [dict(name=f.name, default=f.default, **f.metadata) for f in fields(CraneParameters)]
 
 
-#: The paper's 50 t slewing case (MODEL.md section 5).
+#: The paper's 50 t slewing case (docs/model.md section 10).
 PAPER = CraneParameters()
 
 #: Named presets.
