@@ -1,6 +1,6 @@
 """crane_fmu: the 9-DOF rigid-flexible boom-hoisting model of a lattice-boom crawler crane.
 
-Plain numpy/scipy physics (no FMI import; the FMU slave wraps it). See MODEL.md and the
+Plain numpy/scipy physics (no FMI import; the FMU slave wraps it). See docs/model.md and the
 module docstrings: :mod:`.parameters` (the parameter set and the ``paper`` preset),
 :mod:`.model` (equations of motion, outputs, energy), :mod:`.equilibrium` (start at rest),
 :mod:`.drives` (prescribed drive motions), :mod:`.integrate` (fixed-step RK4 and the

@@ -1,7 +1,8 @@
 """Static equilibrium: the state a run starts from, so it starts without a transient.
 
 With the drives at rest and a steady wind the free coordinates settle where every force
-balances. The balance has a closed form (MODEL.md section 5 is its windless special case):
+balances. The balance has a closed form (docs/model.md section 8; without wind it is the
+calibration of section 10):
 
 * the payload hangs along the resultant of its weight and its wind load, ``F_q = (W_qx,
   W_qy, -m_q g)`` in the slewing frame: the rope direction is ``e = F_q / |F_q|`` (so

@@ -1,6 +1,6 @@
-r"""Equations of motion of the 9-DOF rigid-flexible boom-hoisting model (MODEL.md 1-3).
+r"""Equations of motion of the 9-DOF rigid-flexible boom-hoisting model (docs/model.md 2-7).
 
-Coordinates (MODEL.md section 1)::
+Coordinates (docs/model.md section 3)::
 
     q = [alpha, beta, ux, uy, uz, l, delta, theta_x, theta_y]
          slew   luff  boom-head elastic  rope stretch  payload swing
@@ -60,7 +60,7 @@ Forces
 * wind (GB/T 3811): ``F = 1/2 rho C A |v_rel| v_rel`` in the horizontal plane, ``v_rel`` the air
   velocity minus the body's horizontal velocity, on the boom head and on the payload.
 
-Drive reactions (MODEL.md section 3, outputs): the generalised forces the drives must apply,
+Drive reactions (docs/model.md section 6, outputs): the generalised forces the drives must apply,
 ``(M q'' + h - Q)`` on the driven rows. Because the boom is rigid and massless apart from the
 lumped head, they reduce to moments of the boom spring force and the rope's pull::
 

@@ -4,7 +4,7 @@
 directly). It owns the 12-value state of the free coordinates and the drive state, and
 advances both over a communication step ``[t, t + H]``:
 
-Drive model (MODEL.md section 3). The inputs are rate commands. Over a step the drive ramps
+Drive model (docs/model.md section 6). The inputs are rate commands. Over a step the drive ramps
 its rate linearly from the rate it had at ``t`` to the command read at ``t``, reaching it at
 ``t + H``: a constant drive acceleration ``(cmd - rate) / H`` inside the step, so the drive's
 inertial excitation is kept, positions are exact quadratics, the reactions stay finite (no

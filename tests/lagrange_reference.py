@@ -1,7 +1,7 @@
 """Independent symbolic reference for the boom-hoisting equations of motion (test support only).
 
 This module is an *independent test reference*: it re-derives the equations of motion of the
-crawler-crane boom-hoisting model (MODEL.md (shared project folder) sections 1-2) with sympy, directly from
+crawler-crane boom-hoisting model (docs/model.md sections 3-4) with sympy, directly from
 the position vectors and the energies, by applying Lagrange's equation literally:
 
     E_i(q, qd, qdd) = d/dt (dL/dqd_i) - dL/dq_i,      L = T - V,   i = 0..8

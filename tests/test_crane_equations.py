@@ -56,7 +56,7 @@ def jacobians(p, q):
 
 
 def generalised_nonconservative(p, q, qd):
-    """Q of damping and wind from their definitions (MODEL.md section 2), via J^T F."""
+    """Q of damping and wind from their definitions (docs/model.md section 4), via J^T F."""
     Jr, Jq = jacobians(p, q)
     vr, vq = Jr @ qd, Jq @ qd
     return Jr, Jq, vr, vq

@@ -1,4 +1,4 @@
-"""Physics checks of the crane library against closed forms (MODEL.md section 7)."""
+"""Physics checks of the crane library against closed forms (docs/model.md section 14)."""
 
 import math
 
@@ -25,7 +25,7 @@ def test_energy_constant_with_drives_at_rest_and_no_damping():
     E = total_energy(t, X, inputs, c)
     kin = np.array([energy(x.tolist(), inputs(tt), c)[0] for tt, x in zip(t, X)])
     drift = np.max(np.abs(E - E[0]))
-    assert drift / abs(E[0]) < 1e-8                 # the issue's criterion
+    assert drift / abs(E[0]) < 1e-8                 # docs/model.md section 14
     assert drift / kin.max() < 1e-8                  # and against the energy that moves
     assert kin.max() > 1e3                           # the run really oscillates
 

@@ -26,7 +26,7 @@ IA, IB, IUX, IUY, IUZ, IL, ID, ITX, ITY = range(9)
 
 # ---------------------------------------------------------------- independent numpy model
 def pos_np(q, p=P):
-    """Global positions (r_r, r_q) coded directly from MODEL.md (works for complex q)."""
+    """Global positions (r_r, r_q) coded from docs/model.md section 3 (works for complex q)."""
     al, be, ux, uy, uz, l, de, tx, ty = q
     ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
     Ra = np.array([[ca, -sa, 0 * ca], [sa, ca, 0 * ca], [0 * ca, 0 * ca, 1 + 0 * ca]])
@@ -356,7 +356,7 @@ def test_static_equilibrium_and_drive_loads():
     q[ID] = P["m_q"] * P["g"] * l / P["EA"]
     h = ref.bias(P, q, np.zeros(9))
     assert np.all(np.abs(h[FREE]) < 1e-6)
-    assert q[IUZ] == pytest.approx(-1.7673, abs=2e-3)          # MODEL.md calibration
+    assert q[IUZ] == pytest.approx(-1.7673, abs=2e-3)          # docs/model.md section 10
     assert h[IA] == pytest.approx(0.0, abs=1e-6)
     arm = (P["lb"] + q[IUX]) * math.cos(b) - q[IUZ] * math.sin(b)
     assert h[IB] == pytest.approx(m * P["g"] * arm, rel=1e-12)

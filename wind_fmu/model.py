@@ -1,8 +1,8 @@
-r"""Mean wind plus Gauss-Markov turbulence at two probe points (MODEL.md section 4).
+r"""Mean wind plus Gauss-Markov turbulence at two probe points (docs/model.md section 9).
 
 Frames, signs and units
 =======================
-Global frame o-xyz of MODEL.md section 1: origin at the turntable centre, z up.
+Global frame o-xyz of docs/model.md section 2: origin at the turntable centre, z up.
 Everything is SI: m, s, m/s, rad.  The wind is horizontal.  Its direction
 ``theta`` (``mean_direction``) is the angle from global +x, counter-clockwise
 seen from above (about +z), of the direction **toward which the air moves**::
@@ -106,7 +106,7 @@ Rules for edge values
 * a NaN or infinite height or time, a time before the grid point last reached,
   and invalid parameters are refused with ``ValueError`` naming the value.
 
-No FMI import here: the FMU slave of the next issue wraps this module.
+No FMI import here: the FMU slave (:mod:`wind_fmu.wind_slave`) wraps this module.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""Parameters of the wind model (MODEL.md section 4).
+"""Parameters of the wind model (docs/model.md sections 9-10).
 
 All values are SI: m, s, m/s, rad, and dimensionless numbers.  Each field of
 :class:`WindParameters` carries in its ``metadata`` the FMU variable name (a
-product contract for the FMU wrapper of the next issue, ``None`` for the
+product contract of Wind.fmu, ``None`` for the
 library-only fields), the unit, a description, the valid range and the
 provenance ("paper ...", or "assumed: why").
 

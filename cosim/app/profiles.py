@@ -11,7 +11,7 @@ A profile is a callable ``rate(t) -> float``. Three kinds, for slew, luffing and
 :func:`parse_profile` turns a command-line word into one: a number, ``paper1``, ``paper2`` or
 ``file.csv[:column]``.
 
-The paper's signals (MODEL.md section 6; the figures give the plateaus, the ramp lengths are
+The paper's signals (docs/model.md section 13; the figures give the plateaus, the ramp lengths are
 our choice, read off the figures' acceleration peaks where they are legible):
 
 =========  ======  ==============================  ==============================

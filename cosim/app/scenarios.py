@@ -1,5 +1,5 @@
 """Named scenarios: a parameter set of the SSP, drive profiles, a stop time, and what the
-paper reports for the case (MODEL.md section 6), for the side-by-side summary."""
+paper reports for the case (docs/model.md section 13), for the side-by-side summary."""
 
 from __future__ import annotations
 

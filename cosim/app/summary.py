@@ -1,4 +1,4 @@
-"""The summary of a run beside the paper's numbers (MODEL.md section 6)."""
+"""The summary of a run beside the paper's numbers (docs/model.md section 13)."""
 
 from __future__ import annotations
 
