@@ -1,0 +1,96 @@
+"""docs/model.md: its parameter tables match the code, every reference to it names a section
+that exists, and no file of the repository refers to a document outside it."""
+
+import importlib.util
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "docs" / "model.md"
+_SKIP_DIRS = {".git", "build", "dist", "results", "__pycache__", ".pytest_cache", ".ruff_cache"}
+
+
+def _tables():
+    spec = importlib.util.spec_from_file_location("parameter_tables",
+                                                  ROOT / "docs" / "parameter_tables.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.tables()
+
+
+def _repo_text_files():
+    try:
+        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=30, check=True)
+        paths = [ROOT / p for p in out.stdout.splitlines()]
+    except (OSError, subprocess.SubprocessError):
+        paths = []
+        for d, dirs, files in os.walk(ROOT):
+            dirs[:] = [x for x in dirs if x not in _SKIP_DIRS and not x.endswith(".egg-info")]
+            paths += [Path(d) / f for f in files]
+    for p in paths:
+        if p.is_file() and p.suffix not in (".png", ".fmu", ".ssp", ".so", ".pyc", ".whl"):
+            try:
+                yield p, p.read_text(encoding="utf-8")
+            except UnicodeDecodeError:
+                continue
+
+
+def _sections() -> set[int]:
+    return {int(m) for m in re.findall(r"^## (\d+)\. ", MODEL.read_text(), re.M)}
+
+
+@pytest.mark.parametrize("marker", ["crane-parameters", "crane-solver", "wind-parameters"])
+def test_parameter_tables_match_the_code(marker):
+    text = MODEL.read_text()
+    m = re.search(rf"<!-- begin {marker} -->\n(.*?)\n<!-- end {marker} -->", text, re.S)
+    assert m, f"docs/model.md has no {marker} block"
+    assert m.group(1) == _tables()[marker], "run python docs/parameter_tables.py and paste"
+
+
+def test_every_parameter_has_a_known_provenance():
+    """A provenance line that is not paper / calibrated / standard / assumed fails the
+    generator, so a new parameter without a reason cannot slip into the table."""
+    rows = [line for t in _tables().values() for line in t.splitlines()[2:]]
+    assert len(rows) > 30
+
+
+def test_sections_are_numbered_in_order():
+    text = MODEL.read_text()
+    numbers = [int(m) for m in re.findall(r"^## (\d+)\. ", text, re.M)]
+    assert numbers == list(range(1, len(numbers) + 1)) and len(numbers) >= 14
+
+
+def test_references_to_the_model_name_existing_sections():
+    sections = _sections()
+    ref = re.compile(r"docs/model\.md,?\s+(?:sections?\s+)?(\d+)(?:\s*-\s*(\d+))?")
+    bad = []
+    for path, text in _repo_text_files():
+        for m in ref.finditer(text):
+            lo = int(m.group(1))
+            hi = int(m.group(2) or lo)
+            if not (lo <= hi and set(range(lo, hi + 1)) <= sections):
+                bad.append(f"{path.relative_to(ROOT)}: {m.group(0)!r}")
+        # "section N of docs/model.md"-style and bare "section N" inside docs/model.md itself
+        if path == MODEL:
+            for m in re.finditer(r"sections? (\d+)(?:-(\d+))?", text):
+                lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+                if not set(range(lo, hi + 1)) <= sections:
+                    bad.append(f"docs/model.md: {m.group(0)!r}")
+    assert not bad, bad
+
+
+def test_no_file_refers_to_a_document_outside_the_repository():
+    outside = ["MODEL" + ".md", "/work/" + "shared", "shared project " + "folder",
+               "seed/" + "000_", "next " + "issue", "later " + "issue"]
+    bad = [f"{path.relative_to(ROOT)}: {word!r}" for path, text in _repo_text_files()
+           for word in outside if word in text]
+    assert not bad, bad
+
+
+def test_the_readme_points_at_the_model():
+    assert "docs/model.md" in (ROOT / "README.md").read_text()
