@@ -228,3 +228,17 @@ def test_the_readme_scripting_example_runs(fmus):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+
+
+def test_each_components_messages_reach_its_own_error(fmus):
+    """fmpy's logger proxy is process-wide; the master routes every message to the slave
+    whose FMU logged it, so a refusal by the wind names the wind and quotes its reason."""
+    ex = Execution.from_ssp(fmus["SSP"], parameter_set="paper-wind-10t",
+                            overrides={"wind.mean.speed": -3.0})
+    with pytest.raises(SlaveError) as e:
+        with ex:
+            ex.initialize()
+    assert e.value.component == "wind"
+    assert "mean_speed" in e.value.message or "mean.speed" in e.value.message
+    assert "logged no reason" not in e.value.message
+    assert not [m for _, _, m in ex.slaves["crane"].messages if "mean" in m]

@@ -8,10 +8,13 @@ messages the FMU logged.
 
 from __future__ import annotations
 
+import itertools
 import math
 import shutil
 import tempfile
-from ctypes import byref
+import weakref
+from collections import deque
+from ctypes import byref, c_void_p
 from typing import Callable, Protocol, Sequence
 
 __all__ = ["Slave", "SlaveError", "FMUSlave", "PythonSlave"]
@@ -63,13 +66,39 @@ class _Refs:
         self.vrs, self.n, self.values = vrs, n, values
 
 
+#: componentEnvironment -> the FMUSlave whose FMU logs with it. fmpy's logger proxy (which
+#: formats the variadic FMI message) keeps one Python logger per process, the last one
+#: registered; every FMU is given its own environment value, and the one logger registered
+#: routes each message by it to the slave that owns the FMU.
+_BY_ENV: dict[int, "weakref.ref[FMUSlave]"] = {}
+_ENV_COUNTER = itertools.count(1)
+_LOGGER = None                       # the one ctypes logger callback, made on first use
+
+
+def _make_logger():
+    from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+    return fmi2CallbackLoggerTYPE(_route_message)
+
+
+def _route_message(env, instance, status, category, message):
+    ref = _BY_ENV.get(env or 0)
+    slave = ref() if ref is not None else None
+    if slave is not None:
+        slave._log(status, message)
+
+
 class FMUSlave:
-    """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and every
-    message kept (the last ones go into a :class:`SlaveError`)."""
+    """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and the
+    last messages kept (they go into a :class:`SlaveError`)."""
+
+    #: how many messages a slave keeps (a bounded ring: a long run logs without growing)
+    KEEP_MESSAGES = 256
 
     def __init__(self, name: str, fmu_path, logging: bool = True):
         self.name = name
-        self.messages: list[tuple[str, str]] = []
+        self.messages: deque[tuple[int, str, str]] = deque(maxlen=self.KEEP_MESSAGES)
+        self._n_messages = 0
         self._alive = False
         self._t = 0.0
         self._dir = tempfile.mkdtemp(prefix=f"crane-cosim-{name}-")
@@ -95,16 +124,18 @@ class FMUSlave:
         self.md = read_model_description(self._dir)
         self._vars = {v.name: v for v in self.md.modelVariables}
 
-        def logger(env, instance, status, category, message):
-            self.messages.append((_STATUS.get(status, str(status)),
-                                  (message or b"").decode(errors="replace")))
-
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        global _LOGGER
+        if _LOGGER is None:
+            _LOGGER = _make_logger()
+        cb.logger = _LOGGER
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._env = next(_ENV_COUNTER)
+        cb.componentEnvironment = c_void_p(self._env)
+        _BY_ENV[self._env] = weakref.ref(self)
         addLoggerProxy(byref(cb))
-        self._keep = (cb, logger)
+        self._keep = cb
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.name)
@@ -117,8 +148,13 @@ class FMUSlave:
         self._do_step = fns["fmi2DoStep"]
 
     # -- errors ------------------------------------------------------------------------
+    def _log(self, status, message) -> None:
+        self._n_messages += 1
+        self.messages.append((self._n_messages, _STATUS.get(status, str(status)),
+                              (message or b"").decode(errors="replace")))
+
     def _call(self, what: str, fn: Callable):
-        n = len(self.messages)
+        n = self._n_messages
         try:
             return fn()
         except Exception as e:  # noqa: BLE001 - FMICallException, or fmpy's load errors
@@ -127,7 +163,7 @@ class FMUSlave:
             raise SlaveError(self.name, self._t, "error", f"{what}: {e}") from None
 
     def _explain(self, what: str, since: int) -> str:
-        new = [m for s, m in self.messages[since:] if s != "ok"]
+        new = [m for k, s, m in self.messages if k > since and s != "ok"]
         return f"{what} failed" + (": " + " | ".join(new[-3:]) if new else
                                    " (the FMU logged no reason)")
 
@@ -199,7 +235,7 @@ class FMUSlave:
     # handle (fmpy's FMU2Slave.setReal/getReal allocate and convert at every call); a status
     # above warning becomes a SlaveError with the FMU's messages.
     def set_reals(self, refs, values: Sequence[float]) -> None:
-        n = len(self.messages)
+        n = self._n_messages
         buf = refs.values
         buf[:] = values
         status = self._set_real(self._c, refs.vrs, refs.n, buf)
@@ -207,7 +243,7 @@ class FMUSlave:
             self._fail("set inputs", status, n)
 
     def get_reals(self, refs) -> list[float]:
-        n = len(self.messages)
+        n = self._n_messages
         buf = refs.values
         status = self._get_real(self._c, refs.vrs, refs.n, buf)
         if status > 1:
@@ -216,7 +252,7 @@ class FMUSlave:
 
     def step(self, t: float, h: float) -> None:
         self._t = t
-        n = len(self.messages)
+        n = self._n_messages
         status = self._do_step(self._c, t, h, 1)
         if status > 1:
             self._fail(f"step from t = {t:.6g} s by {h:g} s", status, n)
@@ -258,6 +294,7 @@ class FMUSlave:
                 self.fmu.freeInstance()
             except Exception:  # noqa: BLE001
                 pass
+        _BY_ENV.pop(getattr(self, "_env", 0), None)
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
