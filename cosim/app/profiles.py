@@ -77,8 +77,13 @@ def csv_profile(path: str | Path, column: str | None = None) -> Profile:
     """Piecewise-linear profile from a CSV file with a header: a ``time`` column (s) and the
     value column ``column`` (default: the second column)."""
     path = Path(path)
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            rows = list(csv.reader(f))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise ValueError(f"{path}: not a CSV text file ({e.__class__.__name__})") from None
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e.strerror})") from None
     if len(rows) < 2:
         raise ValueError(f"{path}: needs a header and at least one row")
     header = [h.strip() for h in rows[0]]
@@ -99,6 +104,11 @@ def csv_profile(path: str | Path, column: str | None = None) -> Profile:
         values = [float(r[ic]) for r in rows[1:] if r]
     except (ValueError, IndexError) as e:
         raise ValueError(f"{path}: not a numeric table ({e})") from None
+    bad = [v for v in times + values if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"{path}: non-finite value {bad[0]!r} in the table")
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise ValueError(f"{path}: the time column must increase strictly")
     return _Rate(PiecewiseLinearRate(times, values), f"{path.name}:{header[ic]}")
 
 
@@ -109,9 +119,11 @@ def parse_profile(text: str) -> Profile:
     if t.lower() in ("paper1", "paper2"):
         return paper_slew_signal(int(t[-1]))
     try:
-        return constant(float(t))
+        value = float(t)
     except ValueError:
-        pass
+        value = None
+    if value is not None:
+        return constant(value)              # refuses a non-finite value by name
     path, _, col = t.rpartition(":") if ":" in t and not Path(t).exists() else (t, "", "")
     if not Path(path).exists():
         raise ValueError(f"profile {text!r} is neither a number, paper1/paper2, nor an "

@@ -73,12 +73,19 @@ def check_grid(stop: float, step: float, output_interval: float) -> tuple[int, i
                     ("output interval", output_interval)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} {v!r} s must be a finite number > 0")
-    n_steps = round(stop / step)
+    ratio = stop / step
+    if not math.isfinite(ratio) or ratio > 10**9:
+        raise ValueError(f"stop time {stop:g} s is {ratio:.3g} steps of {step:g} s; at most "
+                         "1e9 steps per run")
+    n_steps = round(ratio)
     if n_steps > 10**9:
         raise ValueError(f"stop time {stop:g} s is {n_steps:.3g} steps of {step:g} s; at most "
                          "1e9 steps per run")
     if n_steps < 1 or abs(n_steps * step - stop) > 1e-9 * stop:
         raise ValueError(f"stop time {stop:g} s must be a whole number of steps {step:g} s")
+    if not math.isfinite(output_interval / step):
+        raise ValueError(f"output interval {output_interval:g} s is not a whole number of "
+                         f"steps {step:g} s")
     every = round(output_interval / step)
     if every < 1 or abs(every * step - output_interval) > 1e-9 * output_interval:
         raise ValueError(f"output interval {output_interval:g} s must be a whole number of "

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from array import array
 from pathlib import Path
@@ -68,24 +69,33 @@ class CsvRecorder:
             raise OSError(f"{path}: locked by another run")
         self.path = path
         self._part = path.with_name(f".{path.name}.part-{os.getpid()}")
-        self._f = open(self._part, "w", newline="")
-        self._w = csv.writer(self._f)
+        # unbuffered: a row is in the file or, after a failed write, cut off again
+        self._f = open(self._part, "wb", buffering=0)
+        self._line = io.StringIO()
+        self._w = csv.writer(self._line)
         self._good = 0                       # file offset after the last whole row
         self.rows = 0
         self.last_time = math.nan
 
     def _write(self, row) -> None:
+        self._line.seek(0)
+        self._line.truncate()
+        self._w.writerow(row)
+        data = self._line.getvalue().encode()
         try:
-            self._w.writerow(row)
-            self._f.flush()
+            view = memoryview(data)
+            while view:
+                n = self._f.write(view)
+                view = view[n:]
         except OSError as e:
             try:
                 self._f.truncate(self._good)
+                self._f.seek(self._good)
             except OSError:
                 pass
             raise OSError(e.errno, f"writing {self.path} failed ({e.strerror}); it keeps the "
                           f"{self.rows} whole rows written") from None
-        self._good = self._f.tell()
+        self._good += len(data)
 
     def start(self, columns: list[str]) -> None:
         self._write(["time", *columns])

@@ -13,6 +13,8 @@ import math
 import shutil
 import tempfile
 import weakref
+import zipfile
+import zlib
 from collections import deque
 from ctypes import byref, c_void_p
 from typing import Callable, Protocol, Sequence
@@ -116,12 +118,17 @@ class FMUSlave:
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
         from fmpy.logging import addLoggerProxy
 
-        extract(str(fmu_path), unzipdir=self._dir)
-        self.md = read_model_description(self._dir)
+        try:
+            extract(str(fmu_path), unzipdir=self._dir)
+            self.md = read_model_description(self._dir)
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as e:
+            raise ValueError(f"{fmu_path}: cannot unpack the FMU ({e})") from None
+        except Exception as e:  # noqa: BLE001 - fmpy's own errors for a bad description
+            raise ValueError(f"{fmu_path}: not a valid FMI 2.0 FMU "
+                             f"({' '.join(str(e).split())[:300]})") from None
         self._vars = {v.name: v for v in self.md.modelVariables}
 
         cb = fmi2CallbackFunctions()

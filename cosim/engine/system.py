@@ -15,10 +15,12 @@ against the SSP 1.0 schemas) and the parameter files ``resources/*.ssv``. What i
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,18 +76,48 @@ class System:
         return self.parameter_sets[key]
 
 
+def _boolean(text: str) -> bool:
+    if text in ("true", "1"):
+        return True
+    if text in ("false", "0"):
+        return False
+    raise ValueError(f"{text!r} is not an xs:boolean")
+
+
+_KINDS = {"Real": float, "Integer": int, "Boolean": _boolean, "String": str}
+
+
 def read_parameter_set(path: Path) -> tuple[str, dict[str, object]]:
     """``(name, {parameter: value})`` of an SSP parameter-values file (Real, Integer,
-    Boolean, String values)."""
-    root = ET.parse(path).getroot()
+    Boolean, String values, each as its own Python type). Anything else -- not XML, not a
+    ParameterSet, a parameter without exactly one typed value, a value that does not parse
+    -- is a ``ValueError`` naming the file and the parameter."""
+    path = Path(path)
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"{path.name}: not well-formed XML ({e})") from None
+    if root.tag != f"{{{_NS['ssv']}}}ParameterSet":
+        raise ValueError(f"{path.name}: not an SSP ParameterSet (root element {root.tag!r})")
     values: dict[str, object] = {}
     for p in root.iterfind("ssv:Parameters/ssv:Parameter", _NS):
-        (typed,) = list(p)
-        kind = typed.tag.split("}")[1]
-        raw = typed.get("value")
-        values[p.get("name")] = {"Real": float, "Integer": int,
-                                 "Boolean": lambda s: s.lower() in ("true", "1"),
-                                 "String": str}[kind](raw)
+        name = p.get("name")
+        typed = list(p)
+        if not name or len(typed) != 1 or not typed[0].tag.startswith(f"{{{_NS['ssv']}}}"):
+            raise ValueError(f"{path.name}: parameter {name!r} must have a name and exactly one "
+                             "ssv:Real, ssv:Integer, ssv:Boolean or ssv:String value")
+        kind = typed[0].tag.split("}")[1]
+        raw = typed[0].get("value")
+        if kind not in _KINDS or raw is None:
+            raise ValueError(f"{path.name}: parameter {name!r}: unsupported value "
+                             f"{kind!r} (or no value attribute)")
+        if name in values:
+            raise ValueError(f"{path.name}: parameter {name!r} is given twice")
+        try:
+            values[name] = _KINDS[kind](raw.strip() if kind != "String" else raw)
+        except ValueError:
+            raise ValueError(f"{path.name}: parameter {name!r}: {raw!r} is not a valid "
+                             f"{kind}") from None
     return root.get("name") or path.stem, values
 
 
@@ -109,18 +141,31 @@ def _load(path: Path, tmp_dirs: list) -> System:
             raise ValueError(f"{path} is neither an SSP zip nor a folder")
         from fmpy.ssp.ssd import read_ssd
 
-        read_ssd(str(path))                           # schema validation
+        try:
+            read_ssd(str(path))                       # schema validation
+        except Exception as e:  # noqa: BLE001 - fmpy raises plain Exceptions for schema errors
+            raise ValueError(f"{path}: not a valid SSP 1.0 package "
+                             f"({' '.join(str(e).split())[:300]})") from None
         tmp = tempfile.mkdtemp(prefix="crane-cosim-ssp-")
         tmp_dirs.append(tmp)
-        with zipfile.ZipFile(path) as z:
-            z.extractall(tmp)
+        try:
+            with zipfile.ZipFile(path) as z:
+                bad = z.testzip()
+                if bad is not None:
+                    raise ValueError(f"{path}: damaged member {bad} (CRC check failed)")
+                z.extractall(tmp)
+        except (zipfile.BadZipFile, zlib.error, EOFError) as e:
+            raise ValueError(f"{path}: damaged SSP package ({e})") from None
         root = Path(tmp)
     else:
         root = path
     ssd_file = root / "SystemStructure.ssd"
     if not ssd_file.exists():
         raise FileNotFoundError(f"no SystemStructure.ssd in {path}")
-    ssd = ET.parse(ssd_file).getroot()
+    try:
+        ssd = ET.parse(ssd_file).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"{ssd_file}: not well-formed XML ({e})") from None
     system_el = ssd.find("ssd:System", _NS)
     components: dict[str, Component] = {}
     default_set = None
@@ -160,10 +205,24 @@ def _load(path: Path, tmp_dirs: list) -> System:
     start = stop = step = None
     de = ssd.find("ssd:DefaultExperiment", _NS)
     if de is not None:
-        start = float(de.get("startTime", 0.0))
-        stop = float(de.get("stopTime")) if de.get("stopTime") else None
+        def number(el, attr):
+            raw = el.get(attr)
+            if raw is None:
+                return None
+            try:
+                v = float(raw)
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                raise ValueError(f"{ssd_file.name}: {attr}={raw!r} is not a finite number")
+            return v
+
+        start = number(de, "startTime")
+        stop = number(de, "stopTime")
         fs = de.find(".//osp:FixedStepAlgorithm", _NS)
-        step = float(fs.get("baseStepSize")) if fs is not None else None
+        step = number(fs, "baseStepSize") if fs is not None else None
+        if step is not None and step <= 0:
+            raise ValueError(f"{ssd_file.name}: baseStepSize={step!r} must be > 0")
     return System(name=ssd.get("name"), root=root, components=components,
                   connections=connections, parameter_sets=sets,
                   default_parameter_set=default_set, start_time=start or 0.0,
