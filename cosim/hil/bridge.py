@@ -1,0 +1,254 @@
+"""The UDP signal bridge: the wire format (all of it in this module), the command source
+and the state sender.
+
+Wire format, little-endian, version 1 (``crane-cosim hil --describe`` prints it as JSON):
+
+* **command** datagram (controller -> bench): header ``<4sHHQ`` = magic ``b"CCMD"``,
+  version 1, ``n`` (number of values), sequence number; then ``n`` float64 in the order of
+  the command signal list (``--commands``);
+* **state** datagram (bench -> controller), one per frame: header ``<4sHHQqd`` = magic
+  ``b"CSTA"``, version 1, ``m``, frame number ``k``, wall-clock time (ns since the Unix
+  epoch) of the start of the frame that computed it, simulation time ``t_k = t0 + k h``
+  (s); then ``m`` float64 in the order of the state signal list (``--states``). Frame 0 is
+  the initial state (its wall-clock time is that of the end of initialisation).
+
+Bench signals (not FMU variables) that a state list may name: ``bench.watchdog`` (1.0 while
+the watchdog holds the drives, else 0.0), ``bench.status`` (0 running, 1 stopped by a
+refusal) and ``bench.command.seq`` (the sequence number of the command in force for the
+step that gave this state, 0 before any: a controller measures its exact command-to-state
+latency with it).
+
+Receiving: the newest valid command wins. A datagram is dropped, counted by reason and
+never reaches an FMU when it is ``short`` (shorter than the header), of bad ``magic`` or
+``version``, of a ``count`` other than the command list's, of a ``length`` other than the
+header's count says, ``nonfinite`` (NaN or infinity in a value) or ``stale`` (sequence
+number not above the last applied one).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+from typing import Sequence
+
+__all__ = ["CMD_FORMAT", "CMD_MAGIC", "STATE_FORMAT", "STATE_MAGIC", "VERSION", "BadDatagram",
+           "pack_command", "unpack_command", "pack_state", "unpack_state", "describe",
+           "BENCH_SIGNALS", "DROP_REASONS", "CommandSource", "StateSender", "parse_address"]
+
+VERSION = 1
+CMD_FORMAT = "<4sHHQ"
+CMD_MAGIC = b"CCMD"
+STATE_FORMAT = "<4sHHQqd"
+STATE_MAGIC = b"CSTA"
+_CMD = struct.Struct(CMD_FORMAT)
+_STATE = struct.Struct(STATE_FORMAT)
+DROP_REASONS = ("short", "magic", "version", "count", "length", "nonfinite", "stale")
+
+#: name -> (unit, description) of the bench's own signals
+BENCH_SIGNALS = {
+    "bench.watchdog": ("1", "1.0 while the watchdog holds the drives (no valid command for "
+                            "--command-timeout, or none yet), else 0.0"),
+    "bench.status": ("1", "0 running, 1 stopped by a refusal (the last datagram)"),
+    "bench.command.seq": ("1", "sequence number of the command in force for the step that "
+                               "gave this state (0 before any)"),
+}
+
+
+class BadDatagram(ValueError):
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def pack_command(seq: int, values: Sequence[float]) -> bytes:
+    return _CMD.pack(CMD_MAGIC, VERSION, len(values), seq) + struct.pack(
+        f"<{len(values)}d", *values)
+
+
+def unpack_command(data: bytes, n: int) -> tuple[int, tuple[float, ...]]:
+    """``(sequence, values)`` of a command datagram of ``n`` values, else
+    :class:`BadDatagram` with the reason (one of :data:`DROP_REASONS` but ``stale``)."""
+    if len(data) < _CMD.size:
+        raise BadDatagram("short")
+    magic, version, count, seq = _CMD.unpack_from(data)
+    if magic != CMD_MAGIC:
+        raise BadDatagram("magic")
+    if version != VERSION:
+        raise BadDatagram("version")
+    if count != n:
+        raise BadDatagram("count")
+    if len(data) != _CMD.size + 8 * n:
+        raise BadDatagram("length")
+    values = struct.unpack_from(f"<{n}d", data, _CMD.size)
+    for v in values:
+        if not math.isfinite(v):
+            raise BadDatagram("nonfinite")
+    return seq, values
+
+
+def pack_state(frame: int, wall_ns: int, t: float, values: Sequence[float]) -> bytes:
+    return _STATE.pack(STATE_MAGIC, VERSION, len(values), frame, wall_ns, t) + struct.pack(
+        f"<{len(values)}d", *values)
+
+
+def unpack_state(data: bytes, m: int | None = None):
+    """``(frame, wall_ns, t, values)`` of a state datagram (``m``: the expected count)."""
+    if len(data) < _STATE.size:
+        raise BadDatagram("short")
+    magic, version, count, frame, wall_ns, t = _STATE.unpack_from(data)
+    if magic != STATE_MAGIC:
+        raise BadDatagram("magic")
+    if version != VERSION:
+        raise BadDatagram("version")
+    if m is not None and count != m:
+        raise BadDatagram("count")
+    if len(data) != _STATE.size + 8 * count:
+        raise BadDatagram("length")
+    return frame, wall_ns, t, struct.unpack_from(f"<{count}d", data, _STATE.size)
+
+
+def describe(commands: Sequence[str], states: Sequence[str], signals: dict) -> dict:
+    """The layout as a JSON-able dict; ``signals``: name -> (causality, unit, description)."""
+    def sig(names):
+        return [{"name": n, "unit": signals[n][1], "description": signals[n][2]}
+                for n in names]
+    return {"command": {"format": CMD_FORMAT, "magic": CMD_MAGIC.decode(), "version": VERSION,
+                        "signals": sig(commands)},
+            "state": {"format": STATE_FORMAT, "magic": STATE_MAGIC.decode(),
+                      "version": VERSION, "signals": sig(states)}}
+
+
+def parse_address(text: str, what: str) -> tuple[str, int]:
+    host, sep, port = str(text).rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{what} {text!r}: expected HOST:PORT")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"{what} {text!r}: port {port!r} is not a number") from None
+    if not 0 <= p <= 65535:
+        raise ValueError(f"{what} {text!r}: port {p} out of range")
+    return host, p
+
+
+class CommandSource:
+    """Manipulator (source): the command inputs from UDP, sampled at the step start (a live
+    source: no look-ahead). Each :meth:`values` drains the socket (non-blocking) and keeps
+    the newest valid command. Before the first command every input holds ``initial``."""
+
+    def __init__(self, sock: socket.socket, names: Sequence[str], initial: Sequence[float]):
+        from ..engine.execution import split_name
+
+        self.sock = sock
+        sock.setblocking(False)
+        self.names = list(names)
+        self._pairs = [split_name(n) for n in self.names]
+        self.n = len(self.names)
+        self.current = [float(v) for v in initial]
+        self.seq = 0                      # last applied sequence number (0: none yet)
+        self.have_command = False
+        self.last_time = -math.inf        # step start time at which the last valid one came
+        self.last_sender = None
+        self.received = 0
+        self.applied = 0
+        self.dropped = dict.fromkeys(DROP_REASONS, 0)
+        self.received_wall_ns = 0
+
+    def inputs(self):
+        return list(self._pairs)
+
+    def poll(self) -> bool:
+        """Drain the socket; True if a new valid command arrived."""
+        new = False
+        recv = self.sock.recvfrom
+        while True:
+            try:
+                data, addr = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:                   # e.g. ICMP port unreachable reported late
+                continue
+            self.received += 1
+            try:
+                seq, values = unpack_command(data, self.n)
+                if seq <= self.seq:
+                    raise BadDatagram("stale")
+            except BadDatagram as e:
+                self.dropped[e.reason] += 1
+                continue
+            self.seq = seq
+            self.current[:] = values
+            self.applied += 1
+            self.last_sender = addr
+            new = True
+        if new:
+            self.have_command = True
+            self.received_wall_ns = time.time_ns()
+        return new
+
+    def values(self, t, h):
+        if self.poll():
+            self.last_time = t
+        return self.current
+
+    def counters(self) -> dict:
+        return {"received": self.received, "applied": self.applied,
+                "dropped": dict(self.dropped), "dropped_total": sum(self.dropped.values())}
+
+
+class StateSender:
+    """Observer (every=1): one state datagram per frame to ``dest`` (a ``(host, port)``, or
+    None for ``auto``: the sender of the last valid command, nothing before one).
+
+    ``names`` is the user's state list; ``columns`` the FMU variables among them (what the
+    execution samples); ``bench`` gives the bench signals' values (a callable of the name).
+    """
+
+    def __init__(self, sock: socket.socket, dest, names: Sequence[str], source: CommandSource,
+                 bench, pacer):
+        self.sock = sock
+        self.dest = dest
+        self.names = list(names)
+        self.columns = [n for n in self.names if n not in BENCH_SIGNALS]
+        self._fmu_idx = [i for i, n in enumerate(self.names) if n not in BENCH_SIGNALS]
+        self._bench_idx = [(i, n) for i, n in enumerate(self.names) if n in BENCH_SIGNALS]
+        self.row = [0.0] * len(self.names)
+        self.source = source
+        self.bench = bench
+        self.pacer = pacer
+        self.frame = -1
+        self.t = 0.0
+        self.sent = 0
+        self.send_errors = 0
+        self.wall_ns = 0
+
+    def start(self, columns):
+        self.frame = -1
+
+    def sample(self, t, values):
+        self.frame += 1
+        self.t = t
+        row = self.row
+        for i, v in zip(self._fmu_idx, values):
+            row[i] = v
+        self.send()
+
+    def send(self):
+        row = self.row
+        bench = self.bench
+        for i, n in self._bench_idx:
+            row[i] = bench(n)
+        dest = self.dest if self.dest is not None else self.source.last_sender
+        self.wall_ns = self.pacer.last_start_wall_ns if self.frame else time.time_ns()
+        if dest is None:
+            return
+        try:
+            self.sock.sendto(pack_state(self.frame, self.wall_ns, self.t, row), dest)
+            self.sent += 1
+        except OSError:                       # nobody listening (ECONNREFUSED), a full buffer
+            self.send_errors += 1
+
+    def finish(self):
+        pass
