@@ -1,0 +1,138 @@
+"""HIL bench timing, printed (never asserted): `crane-cosim hil` paced at 10 ms and 1 ms
+frames with the reference controller attached (lateness p50/p99/p99.9/max, overruns,
+achieved real-time factor, command-to-state latency), and side by side libcosim's real-time
+mode on the same FMUs and frame (`CosimExecution.real_time_simulation_enabled`,
+`real_time_factor_target`; run by `start()` -- libcosim paces its own loop `step(); timer.sleep()`, not a
+single `step()` call -- and each step time-stamped when its clock is first seen to advance;
+its lateness is that time minus `T0 + k h`).
+
+    python bench/hil.py [--seconds 60] [--frames 0.01,0.001]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+STATES = ("crane.slew.angle,crane.slew.rate,crane.payload.pos.x,crane.payload.pos.y,"
+          "crane.payload.swing.y,bench.watchdog,bench.status,bench.command.seq")
+
+
+def free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def ours(ssp, frame, seconds, out):
+    port = free_port()
+    cj, bj = out / f"ctl-{frame}.json", out / f"bench-{frame}.json"
+    ctl = subprocess.Popen([*EXE, "controller", "--bench", f"127.0.0.1:{port}", "--anti-sway",
+                            "--states", STATES, "--duration", str(seconds),
+                            "--idle-timeout", "30", "--stats-json", str(cj)],
+                           stdout=subprocess.DEVNULL)
+    try:
+        r = subprocess.run([*EXE, "hil", "--ssp", str(ssp), "--listen", f"127.0.0.1:{port}",
+                            "--frame", str(frame), "--duration", str(seconds), "--states",
+                            STATES, "--max-overruns", "0", "--quiet", "--out", str(out),
+                            "--output-interval", "0.01" if frame < 0.01 else str(frame),
+                            "--stats-json", str(bj)], capture_output=True, text=True,
+                           timeout=seconds * 3 + 60)
+        if r.returncode != 0:
+            raise SystemExit(r.stderr)
+        ctl.wait(timeout=60)
+    finally:
+        if ctl.poll() is None:
+            ctl.kill()
+            ctl.wait()
+    return json.loads(bj.read_text()), json.loads(cj.read_text())
+
+
+def libcosim(ssp, frame, seconds):
+    from libcosimpy import CosimLogging
+
+    CosimLogging.log_output_level(CosimLogging.CosimLogLevel.WARNING)
+    from libcosimpy.CosimExecution import CosimExecution
+
+    h_ns = round(frame * 1e9)
+    ex = CosimExecution.from_ssp_file(str(ssp), step_size=h_ns)
+    ex.real_time_simulation_enabled(True)
+    ex.real_time_factor_target(1.0)
+    n = round(seconds / frame)
+    # libcosim paces only its own loop (start()/simulate_until: step(); timer.sleep()), not
+    # a single step(): run it with start() and time-stamp each step from here by polling its
+    # clock (status().current_time) -- the first time a step's time is seen is when it
+    # returned, within the poll's few microseconds
+    stamps = np.zeros(n + 1, dtype=np.int64)
+    ex.start()
+    seen = -1
+    try:
+        while seen < n:
+            k = ex.status().current_time // h_ns
+            if k > seen:
+                now = time.monotonic_ns()
+                stamps[seen + 1:min(k, n) + 1] = now
+                seen = k
+    finally:
+        ex.stop()
+    late = (stamps - stamps[0]) - np.arange(n + 1) * h_ns
+    late = late[1:] - min(0, late[1:].min())     # relative to the earliest start seen
+    rtf = (n * h_ns) / (stamps[-1] - stamps[0])
+    return late / 1e3, rtf, int(np.sum(np.diff(stamps) > 2 * h_ns))
+
+
+def pct(a):
+    return "/".join(f"{np.percentile(a, p):.0f}" for p in (50, 99, 99.9)) + f"/{a.max():.0f}"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--frames", default="0.01,0.001")
+    ap.add_argument("--ssp")
+    a = ap.parse_args()
+    ssp = a.ssp or subprocess.check_output([*EXE, "cache", "--build"], text=True).strip()
+    out = Path(tempfile.mkdtemp(prefix="hil-bench-"))
+    print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {a.seconds:g} s per run")
+    for frame in (float(f) for f in a.frames.split(",")):
+        b, c = ours(ssp, frame, a.seconds, out)
+        lat, cmp_ = b["lateness"], b["compute"]
+        lc = c["latency"]
+        print(f"crane-cosim hil, frame {frame * 1e3:g} ms, factor 1, controller attached:")
+        print(f"  lateness p50/p99/p99.9/max  {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
+              f"{lat['p99.9_us']:.0f}/{lat['max_us']:.0f} us")
+        print(f"  compute  p50/p99/max        {cmp_['p50_us']:.0f}/{cmp_['p99_us']:.0f}/"
+              f"{cmp_['max_us']:.0f} us")
+        print(f"  overruns {b['overruns']} of {b['frames']} "
+              f"({100 * b['overruns'] / max(b['frames'], 1):.3f} %), RTF "
+              f"{b['achieved_factor']:.5f}, GC collections {b['gc_collections']} "
+              f"(in an overrun frame: {b['gc_in_overrun']})")
+        print(f"  command-to-state latency p50/p99/p99.9/max {lc['p50_us']:.0f}/"
+              f"{lc['p99_us']:.0f}/{lc['p99.9_us']:.0f}/{lc['max_us']:.0f} us "
+              f"(frame + 0.5 ms = {frame * 1e6 + 500:.0f} us)")
+        try:
+            late, rtf, slow = libcosim(ssp, frame, a.seconds)
+        except Exception as e:  # noqa: BLE001
+            print(f"  libcosim: failed ({e})")
+            continue
+        print(f"libcosim real-time mode, same FMUs, frame {frame * 1e3:g} ms:")
+        print(f"  lateness p50/p99/p99.9/max  {pct(late)} us (step() returns vs T0 + k h)")
+        print(f"  RTF {rtf:.5f}; steps taking > 2 frames: {slow}")
+        print(f"  ratio of lateness p99, ours / libcosim: "
+              f"{lat['p99_us'] / max(np.percentile(late, 99), 1e-9):.3f}")
+
+
+if __name__ == "__main__":
+    main()
