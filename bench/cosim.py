@@ -119,9 +119,9 @@ def main():
     ap.add_argument("--stop", type=float, default=300.0)
     ap.add_argument("--no-peer", action="store_true")
     a = ap.parse_args()
-    from cosim.app.run import DEFAULT_SSP, ensure_built
+    from cosim.app.run import default_ssp
 
-    ssp = ensure_built(DEFAULT_SSP)
+    ssp = default_ssp()
     print(f"python {sys.version.split()[0]}; paper-wind-10t, {a.stop:g} s; median of "
           f"{a.repeats} runs, each in a fresh process")
     with tempfile.TemporaryDirectory() as work:
