@@ -12,8 +12,16 @@ import statistics
 import sys
 import timeit
 
-from crane_fmu import (PAPER, FixedStepRK4, QuadraticSegment, derive, drive_inputs, outputs,
-                       rhs, static_equilibrium)
+from crane_fmu import (
+    PAPER,
+    FixedStepRK4,
+    QuadraticSegment,
+    derive,
+    drive_inputs,
+    outputs,
+    rhs,
+    static_equilibrium,
+)
 
 
 def median_us(fn, number, repeat=7):

@@ -2,9 +2,9 @@
 frames with the reference controller attached (lateness p50/p99/p99.9/max, overruns,
 achieved real-time factor, command-to-state latency), and side by side libcosim's real-time
 mode on the same FMUs and frame (`CosimExecution.real_time_simulation_enabled`,
-`real_time_factor_target`; run by `start()` -- libcosim paces its own loop `step(); timer.sleep()`, not a
-single `step()` call -- and each step time-stamped when its clock is first seen to advance;
-its lateness is that time minus `T0 + k h`).
+`real_time_factor_target`; run by `start()` -- libcosim paces its own loop
+`step(); timer.sleep()`, not a single `step()` call -- and each step time-stamped when its
+clock is first seen to advance; its lateness is that time minus `T0 + k h`).
 
     python bench/hil.py [--seconds 60] [--frames 0.01,0.001]
 """

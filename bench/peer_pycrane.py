@@ -171,7 +171,8 @@ def main():
     missing = _missing()
     if missing:
         print(f"peer_pycrane: {', '.join(missing)} not importable in {sys.executable}; "
-              "install the optional extra: pip install -e '.[bench]' (or pip install py-crane fmpy)",
+              "install the optional extra: pip install -e '.[bench]' "
+              "(or pip install py-crane fmpy)",
               file=sys.stderr)
         sys.exit(2)
 

@@ -22,7 +22,8 @@ applied both to the positions (giving the velocities) and to the momenta dL/dqd_
     R_alpha = [[cos a, -sin a, 0], [sin a, cos a, 0], [0, 0, 1]]
     R_beta  = [[cos b, 0, -sin b], [0, 1, 0], [sin b, 0, cos b]]
     r_r = R_alpha [R_beta (r_b + u) + r_a]                 r_b = [lb, 0, 0], r_a = [a, 0, 0]
-    r_q = R_alpha [R_beta (r_b + u) + l_q + r_a]           l_q = (l + delta)[sin tx cos ty, sin ty, -cos tx cos ty]
+    r_q = R_alpha [R_beta (r_b + u) + l_q + r_a]
+        l_q = (l + delta)[sin tx cos ty, sin ty, -cos tx cos ty]
     T = 1/2 m_r |v_r|^2 + 1/2 m_q |v_q|^2
     V = m_r g z_r + m_q g z_q + 1/2 (kx ux^2 + ky uy^2 + kz uz^2) + 1/2 (EA / l) delta^2
 
@@ -108,7 +109,8 @@ def derive():
     v_r = r_r.applyfunc(ddt)
     v_q = r_q.applyfunc(ddt)
 
-    T = sp.Rational(1, 2) * m_r * (v_r.T * v_r)[0, 0] + sp.Rational(1, 2) * m_q * (v_q.T * v_q)[0, 0]
+    T = (sp.Rational(1, 2) * m_r * (v_r.T * v_r)[0, 0]
+         + sp.Rational(1, 2) * m_q * (v_q.T * v_q)[0, 0])
     kg = EA / l
     V = (
         m_r * g * r_r[2]

@@ -3,7 +3,8 @@ and by libcosim (``CosimExecution.from_ssp_file``) must give the same swing hist
 
 The issue's check: "The same ``.ssp`` run by libcosim gives the master's swing histories
 within 1 % of the peak." Scenario ``paper-slew-50t``: the SSD's default parameter binding
-(``paper-slew-50t.crane.ssv`` and ``.wind.ssv``: 50 t payload, no wind), slew signal 1, 10 ms steps, 150 s.
+(``paper-slew-50t.crane.ssv`` and ``.wind.ssv``: 50 t payload, no wind), slew signal 1,
+10 ms steps, 150 s.
 
 How libcosim is driven so that it sees what our master's crane sees:
 

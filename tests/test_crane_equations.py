@@ -3,14 +3,25 @@ Lagrange system, the mass matrix, integrator convergence, parameter validation."
 
 import math
 
+import lagrange_reference as ref
 import numpy as np
 import pytest
-
-import lagrange_reference as ref
-from crane_fmu import (PAPER, CraneParameters, FixedStepRK4, Held, ParameterError,
-                       SmoothRate, derive, drive_inputs, evaluate, outputs, simulate_fixed,
-                       simulate_reference, state_problem)
 from crane_helpers import UNDAMPED, accelerations, perturbed_start, random_state
+
+from crane_fmu import (
+    PAPER,
+    CraneParameters,
+    FixedStepRK4,
+    Held,
+    ParameterError,
+    SmoothRate,
+    derive,
+    drive_inputs,
+    outputs,
+    simulate_fixed,
+    simulate_reference,
+    state_problem,
+)
 
 FREE = [2, 3, 4, 6, 7, 8]        # ux, uy, uz, delta, tx, ty in q
 DRIVEN = [0, 1, 5]               # alpha, beta, l
@@ -104,8 +115,8 @@ def test_closed_form_accelerations_equal_a_generic_linear_solve():
         M = p.boom_head_mass * Jr.T @ Jr + p.payload_mass * Jq.T @ Jq
         h = ref.bias(rp, q, qd)           # velocity products + dV/dq (incl. the rope spring)
         Q = np.zeros(9)
-        for k, (kk, idx) in enumerate(((p.boom_stiffness_x, 2), (p.boom_stiffness_y, 3),
-                                       (p.boom_stiffness_z, 4))):
+        for kk, idx in ((p.boom_stiffness_x, 2), (p.boom_stiffness_y, 3),
+                        (p.boom_stiffness_z, 4)):
             Q[idx] -= 2 * p.boom_damping_ratio * math.sqrt(kk * p.boom_head_mass) * qd[idx]
         Q[6] -= cg * qd[6]
         cth = 2 * p.payload_swing_damping_ratio * p.payload_mass * L ** 2 * \

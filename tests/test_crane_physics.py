@@ -4,10 +4,20 @@ import math
 
 import numpy as np
 import pytest
-
-from crane_fmu import (PAPER, Held, SmoothRate, derive, drive_inputs, energy, evaluate,
-                       outputs, simulate_reference, static_equilibrium)
 from crane_helpers import UNDAMPED, held_inputs, perturbed_start, zero_crossings
+
+from crane_fmu import (
+    PAPER,
+    Held,
+    SmoothRate,
+    derive,
+    drive_inputs,
+    energy,
+    evaluate,
+    outputs,
+    simulate_reference,
+    static_equilibrium,
+)
 
 
 def total_energy(t, X, inputs, c):
@@ -178,7 +188,8 @@ def test_drive_work_equals_energy_change(which):
     x0 = static_equilibrium(p)
     t, Y = simulate_reference(c, x0, inputs, (0.0, 25.0), t_eval=np.linspace(0, 25, 51),
                               breakpoints=bps,
-                              extra=lambda tt, x, u: drive_power(tt, x, u, c), rtol=1e-12, atol=1e-12)
+                              extra=lambda tt, x, u: drive_power(tt, x, u, c), rtol=1e-12,
+                              atol=1e-12)
     X, W = Y[:, :12], Y[:, 12]
     E = total_energy(t, X, inputs, c)
     dE = E - E[0]

@@ -83,6 +83,6 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     assert (cwd / "results" / "paper-slew-50t.png").is_file()
     # the installed copy ran, not the checkout
     r = subprocess.run([str(venv / "bin" / "python"), "-c",
-                        "import cosim, crane_fmu; print(cosim.__file__); print(crane_fmu.__file__)"],
+                        "import cosim, crane_fmu; print(cosim.__file__, crane_fmu.__file__)"],
                        capture_output=True, text=True, env=env, cwd=cwd, timeout=60)
     assert r.returncode == 0 and str(ROOT) not in r.stdout, r.stdout + r.stderr

@@ -64,7 +64,8 @@ def their_ssp(fmus, tmp_path_factory):
         ssd = z.read("SystemStructure.ssd").decode()
         members = {n: z.read(n) for n in z.namelist() if n != "SystemStructure.ssd"}
     comp = textwrap.dedent('''
-      <ssd:Component name="pilot" source="resources/SlewController.fmu" type="application/x-fmu-sharedlibrary">
+      <ssd:Component name="pilot" source="resources/SlewController.fmu"
+                     type="application/x-fmu-sharedlibrary">
         <ssd:Connectors>
           <ssd:Connector name="angle" kind="input"><ssc:Real unit="rad"/></ssd:Connector>
           <ssd:Connector name="cmd" kind="output"><ssc:Real unit="rad/s"/></ssd:Connector>
@@ -76,8 +77,10 @@ def their_ssp(fmus, tmp_path_factory):
                       '<ssd:Connector name="slew.angle" kind="output"><ssc:Real unit="rad"/>'
                       '</ssd:Connector>\n<ssd:Connector name="boom.head.pos.z" kind="output">')
     ssd = ssd.replace("</ssd:Connections>", textwrap.dedent('''
-      <ssd:Connection startElement="pilot" startConnector="cmd" endElement="crane" endConnector="slew.rate.cmd"/>
-      <ssd:Connection startElement="crane" startConnector="slew.angle" endElement="pilot" endConnector="angle"/>
+      <ssd:Connection startElement="pilot" startConnector="cmd"
+                      endElement="crane" endConnector="slew.rate.cmd"/>
+      <ssd:Connection startElement="crane" startConnector="slew.angle"
+                      endElement="pilot" endConnector="angle"/>
     ''') + "</ssd:Connections>")
     ssd = re.sub(r'name="CraneWind"', 'name="TheirSite"', ssd)
     path = work / "their.ssp"

@@ -11,8 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wind_fmu import (OUTPUT_NAMES, WindModel, WindParameters, WindState,
-                      profile_speed, ramp_factor, time_constant)
+from wind_fmu import (
+    OUTPUT_NAMES,
+    WindModel,
+    WindParameters,
+    WindState,
+    profile_speed,
+    ramp_factor,
+    time_constant,
+)
 from wind_fmu.noise import BLOCK_SIZE, normal_block, stream_key
 
 ROOT = Path(__file__).resolve().parents[1]

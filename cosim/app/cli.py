@@ -236,8 +236,13 @@ def _names(text):
 def _cmd_hil(a) -> int:
     import json
 
-    from ..hil.bench import DEFAULT_COMMANDS, DEFAULT_STATES, BenchOptions, describe_bench, \
-        run_bench
+    from ..hil.bench import (
+        DEFAULT_COMMANDS,
+        DEFAULT_STATES,
+        BenchOptions,
+        describe_bench,
+        run_bench,
+    )
 
     opts = BenchOptions(
         target=a.target, frame=a.frame, factor=a.factor, duration=a.duration, listen=a.listen,

@@ -117,7 +117,7 @@ def check_lists(commands, states, table, connected) -> None:
 
 
 def _target(system, target):
-    from .. app.scenarios import SCENARIOS, DEFAULT_RECORD
+    from ..app.scenarios import DEFAULT_RECORD, SCENARIOS
 
     if target in SCENARIOS:
         sc = SCENARIOS[target]
