@@ -242,3 +242,12 @@ def test_each_components_messages_reach_its_own_error(fmus):
     assert "mean_speed" in e.value.message or "mean.speed" in e.value.message
     assert "logged no reason" not in e.value.message
     assert not [m for _, _, m in ex.slaves["crane"].messages if "mean" in m]
+
+
+def test_a_closed_execution_refuses_to_run(fmus):
+    ex = Execution.from_ssp(fmus["SSP"], parameter_set="paper-slew-50t")
+    ex.simulate_until(0.1)
+    ex.close()
+    for call in (ex.step, lambda: ex.simulate_until(1.0), ex.initialize):
+        with pytest.raises(RuntimeError, match="closed"):
+            call()

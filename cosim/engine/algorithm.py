@@ -260,7 +260,8 @@ class FixedStepJacobi:
         for s in self.slaves.values():
             s.step(t, h)
         t1 = self.t0 + (self.k + 1) * h
-        self._filter_outputs(t1)
+        if self._out_filters:
+            self._filter_outputs(t1)
         self._transfer()
         self.k += 1
         self._observe(t1)

@@ -218,10 +218,17 @@ class Execution:
 
     def simulate_until(self, t_end: float) -> float:
         """Step until the time reaches ``t_end`` (or a hook says stop); returns the time."""
+        if self._closed:
+            raise RuntimeError("the execution is closed")
         n = self.steps_until(t_end)
         if not self._initialized:
             self.initialize()
         self._stop_requested = False
+        if self.clock is None and not self._hooks:      # the plain loop, one call a step
+            step = self.algorithm.step
+            for _ in range(n):
+                step()
+            return self.time
         for _ in range(n):
             self.step()
             if self._stop_requested:
