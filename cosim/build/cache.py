@@ -46,7 +46,7 @@ def ensure_built(quiet: bool = False) -> Path:
         return target
     folder = target.parent
     folder.parent.mkdir(parents=True, exist_ok=True)
-    with open(folder.with_suffix(".lock"), "w") as lock:
+    with open(folder.with_name(folder.name + ".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if target.is_file():                       # built by another process meanwhile
             return target
