@@ -6,6 +6,8 @@
     crane-cosim list [scenarios|parameter-sets|variables]
     crane-cosim plot RESULTS.csv [--out DIR]
     crane-cosim build [--out DIR]
+    crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
+    crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -225,6 +227,43 @@ def _cmd_cache(a) -> int:
     return 0
 
 
+def _cmd_sweep(a) -> int:
+    from ..ensemble.engine import MissingDependency, sweep
+    from ..ensemble.spec import parse_spec
+
+    spec = parse_spec(a.spec)
+    out = Path(a.out) if a.out else Path("results") / spec.name
+    if a.workers is not None and a.workers < 0:
+        raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
+    with _Interrupts() as intr:
+        try:
+            rep = sweep(spec, out, workers=a.workers, scheduler=a.scheduler,
+                        timeseries=a.timeseries, progress=False if a.no_progress else None,
+                        stop=lambda: intr.signal is not None)
+        except MissingDependency as e:
+            raise UsageError(str(e)) from None
+    if rep.interrupted:
+        print(f"interrupted: {out} keeps every finished sample; run the same command again "
+              "to run the rest", file=sys.stderr)
+        return intr.exit_code or 130
+    return 1 if rep.failed else 0
+
+
+def _cmd_envelope(a) -> int:
+    from ..ensemble.engine import MissingDependency
+    from ..ensemble.envelope import run_envelope
+
+    with _Interrupts() as intr:
+        try:
+            res = run_envelope(a, stop=lambda: intr.signal is not None)
+        except MissingDependency as e:
+            raise UsageError(str(e)) from None
+    if res is None:
+        print("interrupted: run the same command again to run the rest", file=sys.stderr)
+        return intr.exit_code or 130
+    return 0
+
+
 def main(argv=None) -> int:
     from .scenarios import SCENARIOS
 
@@ -264,12 +303,28 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="build")
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true")
+    sw = sub.add_parser("sweep", help="run a parameter sweep (a TOML spec) on Dask")
+    sw.add_argument("spec", help="the sweep spec (TOML; see the README)")
+    sw.add_argument("--workers", type=int,
+                    help="embedded cluster size (default: one worker per core; 0: serially "
+                         "in this process, without Dask)")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    sw.add_argument("--out", help="output folder (default results/<spec name>/)")
+    sw.add_argument("--timeseries", action="store_true",
+                    help="also keep each sample's signals (timeseries/<sample id>.csv)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from ..ensemble.envelope import add_arguments
+
+    add_arguments(sub.add_parser(
+        "envelope", help="operability envelope: highest allowable mean wind per payload"))
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
     try:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
-                "build": _cmd_build, "cache": _cmd_cache}[a.cmd](a)
+                "build": _cmd_build, "cache": _cmd_cache, "sweep": _cmd_sweep,
+                "envelope": _cmd_envelope}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130

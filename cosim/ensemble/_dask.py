@@ -1,0 +1,55 @@
+"""What the Dask workers import: the SSP upload plugin and the task function.
+
+Importing this module imports dask.distributed but neither ``crane_fmu`` nor ``wind_fmu``.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+from distributed import WorkerPlugin
+
+__all__ = ["SSPUpload", "run_on_worker"]
+
+#: digest -> unpacked SSP folder on this worker
+_UPLOADED: dict[str, Path] = {}
+
+
+class SSPUpload(WorkerPlugin):
+    """Carries the SSP's bytes to every worker (those that join later too, e.g. a worker
+    restarted after a crash) and unpacks them once into the worker's local directory: no
+    shared file system is needed."""
+
+    def __init__(self, data: bytes, digest: str):
+        self.data, self.digest = data, digest
+        self.name = f"crane-cosim-ssp-{digest[:16]}"
+
+    def setup(self, worker):
+        root = Path(worker.local_directory) / self.name
+        if not (root / "SystemStructure.ssd").exists():
+            tmp = root.with_name(f"{root.name}.tmp-{os.getpid()}")
+            shutil.rmtree(tmp, ignore_errors=True)
+            with zipfile.ZipFile(io.BytesIO(self.data)) as z:
+                z.extractall(tmp)
+            shutil.rmtree(root, ignore_errors=True)
+            os.replace(tmp, root)
+        _UPLOADED[self.digest] = root
+
+    def teardown(self, worker):
+        _UPLOADED.pop(self.digest, None)
+
+
+def run_on_worker(sample: dict, digest: str, timeseries: bool) -> dict:
+    """The task: one sample on the SSP uploaded under ``digest``."""
+    from .runner import run_sample
+
+    root = _UPLOADED.get(digest)
+    if root is None:
+        raise RuntimeError(f"the SSP {digest[:16]} was not uploaded to this worker")
+    row = run_sample(sample, root, timeseries)
+    row["worker_pid"] = os.getpid()
+    return row

@@ -1,0 +1,267 @@
+"""Run a sweep: the samples of a spec on dask.distributed (or serially), into the table.
+
+* Embedded cluster (default): ``LocalCluster(processes=True, threads_per_worker=1)``, one
+  worker process per core (``workers``): one sample at a time per process, since the FMUs
+  of a process share one interpreter.
+* An existing cluster: ``scheduler="tcp://host:8786"`` (``dask scheduler`` and ``dask
+  worker`` processes, dask-jobqueue, dask-kubernetes, ...). The workers need crane-cosim
+  installed, not the SSP: its bytes travel with a worker plugin, unpacked once per worker.
+* ``workers=0``: serially in this process, no Dask.
+
+Reliability: a worker that dies mid-sample is replaced (by its nanny) and the scheduler
+re-runs the sample elsewhere (``distributed.scheduler.allowed-failures`` times); a failing
+task is retried ``retries`` times; every finished sample is journaled at once and the table
+rewritten atomically (:mod:`.table`); SIGINT/SIGTERM stop the sweep cleanly, keeping every
+finished sample, and re-running skips them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+import math
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .runner import METRICS, run_sample
+from .samples import expand, fmu_identity
+from .spec import Spec, validate_spec
+from .table import ResultsTable
+
+__all__ = ["sweep", "SweepReport", "prepare", "MissingDependency"]
+
+#: how long to wait for a cluster's workers before giving up, s
+WORKER_TIMEOUT = 120.0
+#: the table is rewritten at most this often while results arrive (and at the end), s
+TABLE_INTERVAL = 2.0
+
+
+class MissingDependency(RuntimeError):
+    pass
+
+
+@dataclass
+class SweepReport:
+    out: Path
+    total: int                          # samples of the spec
+    skipped: int                        # already in the table when the sweep started
+    ran: int = 0                        # finished by this sweep
+    refused: int = 0
+    failed: dict = field(default_factory=dict)   # sample id -> error (not a refusal)
+    interrupted: bool = False
+    wall_s: float = 0.0
+    dashboard: str | None = None
+    columns: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.interrupted and not self.failed
+
+
+@dataclass
+class Prepared:
+    spec: Spec
+    ssp: Path
+    system: object
+    fmus: dict
+    samples: list
+    columns: list
+
+
+def prepare(spec: Spec, ssp: str | Path | None = None) -> Prepared:
+    """Load the SSP, validate ``spec`` against it, expand the samples. The caller closes
+    ``.system``."""
+    from ..app.run import default_ssp
+    from ..engine.system import load_system
+
+    path = Path(ssp or spec.ssp) if (ssp or spec.ssp) else default_ssp(quiet=False)
+    system = load_system(path)
+    try:
+        validate_spec(spec, system)
+        fmus = fmu_identity(system)
+        samples = expand(spec, system, fmus)
+    except BaseException:
+        system.close()
+        raise
+    columns = ["sample_id", *spec.varied, "seed", *METRICS]
+    return Prepared(spec, path, system, fmus, samples, columns)
+
+
+def _ssp_bytes(path: Path, root: Path) -> bytes:
+    """The SSP as zip bytes (a folder is zipped in memory)."""
+    if path.is_file():
+        return path.read_bytes()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in sorted(root.rglob("*")):
+            if f.is_file():
+                z.write(f, f.relative_to(root).as_posix())
+    return buf.getvalue()
+
+
+def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
+          workers: int | None = None, scheduler: str | None = None,
+          timeseries: bool = False, progress: bool | None = None, retries: int = 2,
+          stop: Callable[[], bool] | None = None, log=None) -> SweepReport:
+    """Run the samples of ``spec`` not yet in ``out``'s table; see the module docstring.
+    ``stop()`` is polled (a signal flag): true ends the sweep early, keeping what finished."""
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    stop = stop or (lambda: False)
+    t0 = time.perf_counter()
+    prep = prepare(spec, ssp)
+    table = None
+    try:
+        table = ResultsTable(out, prep.columns)
+        order = [s["id"] for s in prep.samples]
+        todo = [s for s in prep.samples if s["id"] not in table]
+        rep = SweepReport(Path(out), len(order), len(order) - len(todo), columns=prep.columns)
+        log(f"sweep {spec.name}: {rep.total} samples, {rep.skipped} already in {out}, "
+            f"{len(todo)} to run")
+        ts_dir = Path(out) / "timeseries"
+        last_write = [time.monotonic()]
+
+        def on_result(row: dict) -> None:
+            data = row.pop("timeseries", None)
+            row.pop("interrupted", None)
+            if data is not None:
+                from .table import _atomic_write
+
+                ts_dir.mkdir(exist_ok=True)
+                _atomic_write(ts_dir / f"{row['sample_id']}.csv", data)
+            if table.add(row):
+                rep.ran += 1
+                rep.refused += bool(row["refused"])
+            if time.monotonic() - last_write[0] > TABLE_INTERVAL:
+                table.write(order)
+                last_write[0] = time.monotonic()
+
+        if show_progress(progress):
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), unit="sample", desc=spec.name, file=sys.stderr)
+        else:
+            bar = None
+        try:
+            if todo and workers == 0 and scheduler is None:
+                _serial(todo, prep, timeseries, on_result, stop, rep, bar)
+            elif todo:
+                _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
+                             stop, rep, bar, log)
+        finally:
+            if bar is not None:
+                bar.close()
+            n = table.write(order)
+        rep.wall_s = time.perf_counter() - t0
+        log(f"sweep {spec.name}: {n} of {rep.total} samples in {Path(out) / 'samples.parquet'}"
+            f" ({rep.ran} run now, {rep.refused} refused by the model"
+            + (f", {len(rep.failed)} failed" if rep.failed else "")
+            + (", interrupted" if rep.interrupted else "") + f") in {rep.wall_s:.1f} s")
+        return rep
+    finally:
+        if table is not None:
+            table.close()
+        prep.system.close()
+
+
+def show_progress(progress: bool | None) -> bool:
+    return sys.stderr.isatty() if progress is None else progress
+
+
+def _serial(todo, prep, timeseries, on_result, stop, rep, bar) -> None:
+    hook = (lambda ex: not stop(),)
+    for s in todo:
+        if stop():
+            rep.interrupted = True
+            return
+        row = run_sample(s, prep.system.root, timeseries, hooks=hook)
+        if row.get("interrupted"):
+            rep.interrupted = True
+            return
+        on_result(row)
+        if bar is not None:
+            bar.update()
+
+
+def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result, stop, rep,
+                 bar, log) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+
+        from ._dask import SSPUpload, run_on_worker
+    except ImportError as e:
+        raise MissingDependency(f"sweeps on Dask need dask.distributed ({e}): pip install "
+                                "'crane-cosim[ensemble]' (or --workers 0 to run serially)") \
+            from None
+    data = _ssp_bytes(prep.ssp, prep.system.root)
+    digest = hashlib.sha256(data).hexdigest()
+    cluster = client = None
+    try:
+        if scheduler:
+            log(f"connecting to {scheduler}")
+            client = Client(scheduler, timeout=f"{int(WORKER_TIMEOUT)}s")
+        else:
+            n = workers if workers else (os.cpu_count() or 1)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
+            client = Client(cluster)
+        try:
+            rep.dashboard = client.dashboard_link
+        except Exception:  # noqa: BLE001 - no dashboard (bokeh missing): say so below
+            rep.dashboard = None
+        log(f"dashboard: {rep.dashboard}" if _has_bokeh() and rep.dashboard else
+            "dashboard: off (pip install bokeh to get one)")
+        client.register_plugin(SSPUpload(data, digest))
+        client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+        futures = {client.submit(run_on_worker, s, digest, timeseries, pure=False,
+                                 retries=retries, key=f"crane-cosim-{s['id']}"): s["id"]
+                   for s in todo}
+        ac = as_completed(futures, with_results=True, raise_errors=False)
+        while not ac.is_empty():
+            if stop():
+                rep.interrupted = True
+                client.cancel(list(futures))
+                return
+            batch = ac.next_batch(block=False)
+            if not batch:
+                time.sleep(0.05)
+                continue
+            for fut, result in batch:
+                if fut.status == "finished":
+                    on_result(result)
+                else:
+                    err = result[1] if isinstance(result, tuple) and len(result) > 1 else result
+                    rep.failed[futures[fut]] = f"{type(err).__name__}: {err}"
+                    log(f"sample {futures[fut]} failed: {type(err).__name__}: "
+                        f"{' '.join(str(err).split())}")
+                if bar is not None:
+                    bar.update()
+    finally:
+        if client is not None:
+            try:
+                client.close(timeout=10)
+            except Exception:  # noqa: BLE001 - shutting down: nothing left to save
+                pass
+        if cluster is not None:
+            try:
+                cluster.close(timeout=20)
+            except Exception:  # noqa: BLE001
+                pass
+
+
+def _has_bokeh() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
+
+
+def metric_equal(a, b) -> bool:
+    """Bitwise equality of two metric values (NaN equals NaN)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return (a == b) or (math.isnan(a) and math.isnan(b))
+    return a == b
