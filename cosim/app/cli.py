@@ -237,7 +237,7 @@ def _cmd_sweep(a) -> int:
         raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
     with _Interrupts() as intr:
         try:
-            rep = sweep(spec, out, workers=a.workers, scheduler=a.scheduler,
+            rep = sweep(spec, out, ssp=a.ssp, workers=a.workers, scheduler=a.scheduler,
                         timeseries=a.timeseries, progress=False if a.no_progress else None,
                         stop=lambda: intr.signal is not None)
         except MissingDependency as e:
@@ -314,6 +314,8 @@ def main(argv=None) -> int:
     sw.add_argument("--timeseries", action="store_true",
                     help="also keep each sample's signals (timeseries/<sample id>.csv)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--ssp", help="SSP package (default: the spec's ssp key, else the "
+                                  "project's)")
     from ..ensemble.envelope import add_arguments
 
     add_arguments(sub.add_parser(

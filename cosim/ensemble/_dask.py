@@ -24,11 +24,20 @@ class SSPUpload(WorkerPlugin):
     restarted after a crash) and unpacks them once into the worker's local directory: no
     shared file system is needed."""
 
-    def __init__(self, data: bytes, digest: str):
+    def __init__(self, data: bytes, digest: str, ignore_sigint: bool = False):
         self.data, self.digest = data, digest
+        self.ignore_sigint = ignore_sigint
         self.name = f"crane-cosim-ssp-{digest[:16]}"
 
     def setup(self, worker):
+        if self.ignore_sigint:
+            # a worker of the embedded cluster shares the terminal's process group: Ctrl-C is
+            # for the sweep, which stops and closes the cluster itself
+            import signal
+            import threading
+
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
         root = Path(worker.local_directory) / self.name
         if not (root / "SystemStructure.ssd").exists():
             tmp = root.with_name(f"{root.name}.tmp-{os.getpid()}")

@@ -80,7 +80,14 @@ def prepare(spec: Spec, ssp: str | Path | None = None) -> Prepared:
     from ..app.run import default_ssp
     from ..engine.system import load_system
 
-    path = Path(ssp or spec.ssp) if (ssp or spec.ssp) else default_ssp(quiet=False)
+    if ssp:
+        path = Path(ssp)
+    elif spec.ssp:                                 # relative to the spec file
+        path = Path(spec.ssp)
+        if not path.is_absolute() and spec.path is not None:
+            path = spec.path.parent / path
+    else:
+        path = default_ssp(quiet=False)
     system = load_system(path)
     try:
         validate_spec(spec, system)
@@ -216,7 +223,7 @@ def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
             rep.dashboard = None
         log(f"dashboard: {rep.dashboard}" if _has_bokeh() and rep.dashboard else
             "dashboard: off (pip install bokeh to get one)")
-        client.register_plugin(SSPUpload(data, digest))
+        client.register_plugin(SSPUpload(data, digest, ignore_sigint=cluster is not None))
         client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
         futures = {client.submit(run_on_worker, s, digest, timeseries, pure=False,
                                  retries=retries, key=f"crane-cosim-{s['id']}"): s["id"]

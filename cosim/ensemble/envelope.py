@@ -68,6 +68,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default="results/envelope", help="output folder")
     p.add_argument("--png", help="chart file (default OUT/envelope.png)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ssp", help="SSP package (default: the project's)")
 
 
 def _spec(a):
@@ -101,7 +102,7 @@ def run_envelope(a, stop=None):
 
     spec = _spec(a)
     out = Path(a.out)
-    rep = sweep(spec, out, workers=a.workers, scheduler=a.scheduler,
+    rep = sweep(spec, out, ssp=a.ssp, workers=a.workers, scheduler=a.scheduler,
                 progress=False if a.no_progress else None, stop=stop)
     if rep.interrupted:
         return None

@@ -300,7 +300,7 @@ def validate_spec(spec: Spec, system) -> None:
             return value
         if typ == "Boolean" and isinstance(value, bool):
             return value
-        raise err(label, f"{key} is a {typ} parameter, got {value!r} "
+        raise err(label, f"{key} is a parameter of type {typ}, got {value!r} "
                   f"({type(value).__name__})")
 
     spec.grid = {k: [coerce("grid", k, v) for v in vals] for k, vals in spec.grid.items()}
