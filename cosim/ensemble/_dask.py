@@ -60,5 +60,8 @@ def run_on_worker(sample: dict, digest: str, timeseries: bool) -> dict:
     if root is None:
         raise RuntimeError(f"the SSP {digest[:16]} was not uploaded to this worker")
     row = run_sample(sample, root, timeseries)
-    row["worker_pid"] = os.getpid()
+    import resource
+
+    row["worker_pid"] = os.getpid()                 # journal only (not a table column)
+    row["worker_max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return row

@@ -213,9 +213,15 @@ def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
             log(f"connecting to {scheduler}")
             client = Client(scheduler, timeout=f"{int(WORKER_TIMEOUT)}s")
         else:
+            import dask
+
             n = workers if workers else (os.cpu_count() or 1)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+            # the statistical profiler samples the task's stack every 10 ms, taking the GIL
+            # from the FMUs to do it: off in the embedded cluster (a cluster of one's own,
+            # --scheduler, keeps its own settings)
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
         try:
             rep.dashboard = client.dashboard_link

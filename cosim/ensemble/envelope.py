@@ -1,8 +1,8 @@
 """The operability envelope: up to which mean wind speed a payload stays within its limits.
 
 A sweep over payload mass x mean wind speed (x mean wind direction, optional) with ``N``
-turbulence seeds each, on a lift (default: the ``paper-wind-10t`` crane and rope, the mean
-wind on from the start, the paper's slew signal 1) -> per run the utilisation
+turbulence seeds each, on a lift (default: the ``paper-wind-10t`` crane and rope, the payload held, the mean
+wind on from the start; ``--slew paper1`` slews during it) -> per run the utilisation
 
     u = max(max payload offset / offset limit, peak swing (either plane) / swing limit)
 
@@ -51,9 +51,10 @@ def add_arguments(p) -> None:
     p.add_argument("--directions", help="mean wind directions [deg from +x], comma-separated "
                    "(default: the scenario's)")
     p.add_argument("--seeds", type=int, default=4, help="turbulence seeds per point (1..N)")
-    p.add_argument("--stop", type=float, default=90.0, help="simulated time per run [s]")
-    p.add_argument("--slew", default="paper1",
-                   help="slew rate profile: a number [rad/s] or paper1/paper2 (default paper1)")
+    p.add_argument("--stop", type=float, default=60.0, help="simulated time per run [s]")
+    p.add_argument("--slew", default="0",
+                   help="slew rate profile: a number [rad/s] or paper1/paper2 (default 0: the "
+                        "payload held under the wind)")
     p.add_argument("--max-offset", type=float, default=0.5,
                    help="limit of the payload offset from the plumb line [m]")
     p.add_argument("--max-swing", type=float, default=3.0,
@@ -247,7 +248,7 @@ def plot_envelope(rows, table, png, max_offset, max_swing, slack_counts=True,
         if d is not None:
             title += f", wind toward {math.degrees(d):.0f} deg"
         ax.set_title(title, fontsize=9)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper left")
         fig.colorbar(cf, ax=ax, label="max(offset / %.2g m, swing / %.2g deg)"
                      % (max_offset, max_swing))
     fig.tight_layout()
