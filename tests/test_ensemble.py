@@ -227,6 +227,22 @@ def _spawned_workers(ppid: int) -> list[int]:
     return out
 
 
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _gone(pids, timeout=30) -> bool:
+    deadline = time.monotonic() + timeout
+    while any(_alive(p) for p in pids):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+    return True
+
+
 def _wait_rows(out, n, proc, timeout=120):
     deadline = time.monotonic() + timeout
     while len(journal(out)) < n:
@@ -284,15 +300,14 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_samples(
     finally:
         _, err = _finish(p, timeout=60)
     assert p.returncode == 130, err
-    assert "Traceback" not in err and "run the same command again" in err
+    assert "Traceback" not in err and "run the same command again" in err, err
     first = journal(out)
-    assert 3 <= len(first) < 12
+    assert 3 <= len(first) < 12, err
     part = rows_of(out)                                # the table so far is a valid table
     assert [r["sample_id"] for r in part] == [r["sample_id"] for r in serial
                                               if r["sample_id"] in {j["sample_id"]
                                                                     for j in first}]
-    time.sleep(0.5)
-    assert not [w for w in workers if Path(f"/proc/{w}").exists()]   # none left behind
+    assert _gone(workers), workers                      # no worker left behind
     r = sweep(spec, out, fmus["SSP"], "--workers", "2")
     assert f"{len(first)} already in" in r.stderr and f"{12 - len(first)} to run" in r.stderr
     rows = journal(out)

@@ -121,6 +121,7 @@ def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     stop = stop or (lambda: False)
     t0 = time.perf_counter()
+    _require_dask(serial=workers == 0 and scheduler is None)
     prep = prepare(spec, ssp)
     table = None
     try:
@@ -193,6 +194,17 @@ def _serial(todo, prep, timeseries, on_result, stop, rep, bar) -> None:
         on_result(row)
         if bar is not None:
             bar.update()
+
+
+def _require_dask(serial: bool = False) -> None:
+    try:
+        import pyarrow  # noqa: F401 - the Parquet table, serial or not
+        if not serial:
+            import distributed  # noqa: F401
+    except ImportError as e:
+        raise MissingDependency(f"sweeps need dask.distributed and pyarrow ({e}): pip "
+                                "install 'crane-cosim[ensemble]'" + ("" if serial else
+                                " (or --workers 0 to run serially)")) from None
 
 
 def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result, stop, rep,
