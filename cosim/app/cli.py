@@ -8,6 +8,8 @@
     crane-cosim build [--out DIR]
     crane-cosim hil [SCENARIO|PARAMETER-SET] [--frame H] [--factor F] [--duration T] ...
     crane-cosim controller [--bench HOST:PORT] [--anti-sway] ...
+    crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
+    crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -320,6 +322,41 @@ def _add_hil_parsers(sub) -> None:
     c.add_argument("--idle-timeout", type=float, default=2.0,
                    help="end after this long [s] without a state datagram")
     c.add_argument("--stats-json", metavar="FILE", help="write the latency as JSON")
+def _cmd_sweep(a) -> int:
+    from ..ensemble.engine import MissingDependency, sweep
+    from ..ensemble.spec import parse_spec
+
+    spec = parse_spec(a.spec)
+    out = Path(a.out) if a.out else Path("results") / spec.name
+    if a.workers is not None and a.workers < 0:
+        raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
+    with _Interrupts() as intr:
+        try:
+            rep = sweep(spec, out, ssp=a.ssp, workers=a.workers, scheduler=a.scheduler,
+                        timeseries=a.timeseries, progress=False if a.no_progress else None,
+                        stop=lambda: intr.signal is not None)
+        except MissingDependency as e:
+            raise UsageError(str(e)) from None
+    if rep.interrupted:
+        print(f"interrupted: {out} keeps every finished sample; run the same command again "
+              "to run the rest", file=sys.stderr)
+        return intr.exit_code or 130
+    return 1 if rep.failed else 0
+
+
+def _cmd_envelope(a) -> int:
+    from ..ensemble.engine import MissingDependency
+    from ..ensemble.envelope import run_envelope
+
+    with _Interrupts() as intr:
+        try:
+            res = run_envelope(a, stop=lambda: intr.signal is not None)
+        except MissingDependency as e:
+            raise UsageError(str(e)) from None
+    if res is None:
+        print("interrupted: run the same command again to run the rest", file=sys.stderr)
+        return intr.exit_code or 130
+    return 0
 
 
 def main(argv=None) -> int:
@@ -361,7 +398,9 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="build")
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true")
-    _add_hil_parsers(sub)
+                "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
+                "controller": _cmd_controller, "sweep": _cmd_sweep,
+                "envelope": _cmd_envelope}[a.cmd](a)
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
@@ -369,6 +408,8 @@ def main(argv=None) -> int:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
                 "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
                 "controller": _cmd_controller}[a.cmd](a)
+                "build": _cmd_build, "cache": _cmd_cache, "sweep": _cmd_sweep,
+                "envelope": _cmd_envelope}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130
