@@ -398,17 +398,31 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="build")
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true")
-                "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
-                "controller": _cmd_controller, "sweep": _cmd_sweep,
-                "envelope": _cmd_envelope}[a.cmd](a)
+    _add_hil_parsers(sub)
+    sw = sub.add_parser("sweep", help="run a parameter sweep (a TOML spec) on Dask")
+    sw.add_argument("spec", help="the sweep spec (TOML; see the README)")
+    sw.add_argument("--workers", type=int,
+                    help="embedded cluster size (default: one worker per core; 0: serially "
+                         "in this process, without Dask)")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    sw.add_argument("--out", help="output folder (default results/<spec name>/)")
+    sw.add_argument("--timeseries", action="store_true",
+                    help="also keep each sample's signals (timeseries/<sample id>.csv)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--ssp", help="SSP package (default: the spec's ssp key, else the "
+                                  "project's)")
+    from ..ensemble.envelope import add_arguments
+
+    add_arguments(sub.add_parser(
+        "envelope", help="operability envelope: highest allowable mean wind per payload"))
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
     try:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
                 "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
-                "controller": _cmd_controller}[a.cmd](a)
-                "build": _cmd_build, "cache": _cmd_cache, "sweep": _cmd_sweep,
+                "controller": _cmd_controller, "sweep": _cmd_sweep,
                 "envelope": _cmd_envelope}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
