@@ -13,6 +13,7 @@ traceback at error level and returns the callback's failure value instead.
 from __future__ import annotations
 
 import json
+import math
 import traceback
 
 from pythonfmu import Boolean, Integer, Real
@@ -174,10 +175,13 @@ class TableSlave:
     * ``_model_state()`` -> an immutable snapshot of ``_model`` (JSON-able);
     * ``_restore_model(snapshot)``: rebuild ``_model`` from the values and a snapshot.
 
-    Refusals: a bad parameter is logged and ``exit_initialization_mode`` returns False
-    (fmi2Error through the project's native FMI layer); it also stays recorded, so every
-    ``doStep`` gives fmi2Discard (where pythonfmu's stock binary, which ignores that return
-    value, shows it). Nothing raises out of a callback.
+    Refusals: a bad parameter, or an input that is not finite, is logged and
+    ``exit_initialization_mode`` returns False (fmi2Error through the project's native FMI
+    layer); it also stays recorded, so every ``doStep`` gives fmi2Discard (where pythonfmu's
+    stock binary, which ignores that return value, shows it). ``do_step`` returns True, False
+    for a refusal of the model (fmi2Discard), or None when the slave's code raised (logged
+    with its traceback; fmi2Error through the native layer, fmi2Discard with the stock
+    binary, which takes any false value as a refusal). Nothing raises out of a callback.
     """
 
     REQUIRED_SUPPORT = 1
@@ -219,7 +223,7 @@ class TableSlave:
                          f"version {SUPPORT_VERSION} is loaded in this process (another FMU "
                          "of a different crane-cosim release)")
             return
-        problems = self._problems()
+        problems = self._problems() + self._input_problems()
         if problems:
             if not quiet:
                 self._refuse("invalid parameters, every step will be refused:\n  "
@@ -229,12 +233,19 @@ class TableSlave:
         if msg is not None and not quiet:
             self._refuse(msg)
 
+    def _input_problems(self):
+        """Real inputs that are not finite (the model would start from NaN)."""
+        return [f"input {var.name} = {self._v[i]!r}: must be a finite number"
+                for i, var in enumerate(self.VARIABLES)
+                if var.causality == "input" and var.type == "Real"
+                and not math.isfinite(self._v[i])]
+
     def _refuse(self, msg):
         self._refusal = msg
         log(self, msg)
 
     def do_step(self, current_time, step_size):
-        return guarded(self, "do_step", self._step, current_time, step_size)
+        return guarded(self, "do_step", self._step, current_time, step_size, failure=None)
 
     def _step(self, t, h):
         if self._refusal is not None:
@@ -257,7 +268,8 @@ class TableSlave:
 
     def _restore(self, state):
         if state is None:
-            raise ValueError("the FMU state could not be read (see the previous message)")
+            raise ValueError("the serialized FMU state given to fmi2DeSerializeFMUstate was "
+                             f"not a state of this FMU (no {self.STATE_MAGIC!r} header)")
         values, model, refusal, start = state
         if len(values) != len(self._v):
             raise ValueError(f"the FMU state has {len(values)} values, this FMU {len(self._v)}")
@@ -268,6 +280,7 @@ class TableSlave:
             self._model = None
             if model is not None and refusal is None:
                 self._restore_model(model)
+            self._dirty = True          # initialization mode: outputs recomputed at a get
         except Exception:
             self._v, self._refusal, self._start_time, self._model = saved
             raise

@@ -12,7 +12,7 @@ from __future__ import annotations
 from crane_cosim_fmi.table import Var, input_, output, parameter
 
 from .parameters import CraneParameters, parameter_info
-from .simulator import OUTPUT_NAMES
+from .simulator import MAX_STEP_RANGE, MAX_SUBSTEPS, OUTPUT_NAMES, SLACK_TIME_LIMIT_RANGE
 
 __all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "SOLVER_DEFAULTS",
            "params_from_values"]
@@ -20,9 +20,15 @@ __all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "SOLVER_DEFAULT
 #: FMU-only settings (not physics): name -> (default, unit, description)
 SOLVER_DEFAULTS = {
     "solver.max_step": (0.01, "s", "longest RK4 sub-step inside a communication step; the "
-                        "step is divided into ceil(H / max_step) equal sub-steps"),
+                        "step is divided into ceil(H / max_step) equal sub-steps"
+                        f" [range [{MAX_STEP_RANGE[0]:g}, {MAX_STEP_RANGE[1]:g}] s: shorter "
+                        "sub-steps add only round-off and work, longer ones cannot follow the "
+                        "swing; also at most 2 / omega of the stiffest mode (RK4 stability), "
+                        f"and a step may take at most {MAX_SUBSTEPS} sub-steps]"),
     "rope.slack.time_limit": (1.0, "s", "longest time the rope may stay slack (payload falling "
-                              "or bouncing) before a step is refused with fmi2Discard"),
+                              "or bouncing) before a step is refused with fmi2Discard"
+                              f" [range (0, {SLACK_TIME_LIMIT_RANGE[1]:g}] s: an hour of "
+                              "slack rope is no lift any more]"),
 }
 
 PARAMETERS: list[Var] = [

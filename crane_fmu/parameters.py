@@ -92,33 +92,42 @@ class CraneParameters:
 
     boom_length: float = _p(
         130.0, "boom.length", "m", "boom length lb, luffing pivot to boom-head mass point",
-        "paper Sect. 4.1: 14 sections, 130 m fully assembled", low=0.0, low_open=True)
+        "paper Sect. 4.1: 14 sections, 130 m fully assembled; range [1, 500] m: the hook "
+        "block needs 1 m of rope under the boom head, and 500 m is twice the longest lattice "
+        "boom built (a larger value is a unit mistake, e.g. mm)", low=1.0, high=500.0)
     boom_foot_offset: float = _p(
         2.0, "boom.foot_offset", "m",
         "horizontal distance a from the slewing axis to the luffing pivot (boom foot)",
         "assumed: typical boom-foot offset of large crawler cranes (1.5-2.5 m); the paper "
-        "gives none", low=0.0)
+        "gives none; range [0, 50] m: no boom foot is farther from the slewing axis",
+        low=0.0, high=50.0)
     boom_head_mass: float = _p(
         _M_R, "boom.head.mass", "kg",
         "equivalent boom mass m_r lumped at the boom head", 
         "calibrated: 1000 mm Z deflection unladen and 1767.3 mm with 50 t (paper Sect. 4.2) "
-        "via uz = -(m_r + m_q) g cos(beta)/kz", low=0.0, low_open=True, display="t")
+        "via uz = -(m_r + m_q) g cos(beta)/kz; range [10 kg, 10000 t]: outside it a unit "
+        "mistake, and a mass near 0 makes the boom modes' frequency sqrt(k/m_r) unbounded",
+        low=10.0, high=1.0e7, display="t")
     boom_stiffness_x: float = _p(
         2.0e7, "boom.head.stiffness.x", "N/m",
         "boom-head stiffness kx along the boom axis x3",
         "assumed: axial EA/lb of four main chords (~4 x 5e-3 m2 x 2.1e11 Pa / 130 m = 3.2e7) "
-        "reduced for lacing and joint slip", low=0.0, low_open=True)
+        "reduced for lacing and joint slip; range [100, 1e10] N/m: 1e10 is 300 times the axial "
+        "stiffness of the paper's boom; beyond, the modes need RK4 sub-steps shorter than "
+        "any sensible solver.max_step (and 1e300 overflows)", low=1.0e2, high=1.0e10)
     boom_stiffness_y: float = _p(
         _KZ, "boom.head.stiffness.y", "N/m",
         "boom-head stiffness ky in the lateral direction y3",
         "assumed: equal to the calibrated kz; the paper gives one boom-head stiffness and a "
-        "lattice boom of near-square section bends alike in both planes",
-        low=0.0, low_open=True)
+        "lattice boom of near-square section bends alike in both planes; range [100, 1e10] N/m: 1e10 is 300 times the axial "
+        "stiffness of the paper's boom; beyond, the modes need RK4 sub-steps shorter than "
+        "any sensible solver.max_step (and 1e300 overflows)", low=1.0e2, high=1.0e10)
     boom_stiffness_z: float = _p(
         _KZ, "boom.head.stiffness.z", "N/m",
         "boom-head stiffness kz normal to the boom in the luffing plane (z3)",
-        "calibrated: with m_r from the paper's two Z deflections (MODEL.md section 5)",
-        low=0.0, low_open=True)
+        "calibrated: with m_r from the paper's two Z deflections (MODEL.md section 5); range [100, 1e10] N/m: 1e10 is 300 times the axial "
+        "stiffness of the paper's boom; beyond, the modes need RK4 sub-steps shorter than "
+        "any sensible solver.max_step (and 1e300 overflows)", low=1.0e2, high=1.0e10)
     boom_damping_ratio: float = _p(
         0.02, "boom.damping_ratio", "1",
         "damping ratio xi_r of the three boom-head modes, c_i = 2 m_r xi_r sqrt(k_i/m_r)",
@@ -133,15 +142,17 @@ class CraneParameters:
         40.0, "boom.drag.area", "m2",
         "windward area of the boom lumped at the boom head (moment-equivalent: half the net "
         "lattice area under uniform pressure)",
-        "assumed: net area ~80 m2 (130 m x ~2 m x solidity 0.3), half lumped at the head",
-        low=0.0)
+        "assumed: net area ~80 m2 (130 m x ~2 m x solidity 0.3), half lumped at the head; "
+        "range [0, 1e4] m2: the gross area of a 500 m boom", low=0.0, high=1.0e4)
     rope_falls: int = _p(
         8, "rope.falls", "1", "number of hoist rope falls n (reeving)",
         "paper Sect. 4.1: rope multiplication 8", low=1, high=64, integer=True)
     rope_stiffness: float = _p(
         9.07e6, "rope.stiffness", "N/m",
         "stiffness kg of the reeved hoist rope at rope.length.start; scales as 1/l "
-        "(kg = n eps E A / l)", "paper Sect. 4.1: kg = 9.07e6 N/m", low=0.0, low_open=True)
+        "(kg = n eps E A / l)", "paper Sect. 4.1: kg = 9.07e6 N/m; range [100, 1e10] N/m: "
+        "1e10 is 1000 times the paper's rope; beyond, the stretch mode needs RK4 sub-steps "
+        "shorter than any sensible solver.max_step", low=1.0e2, high=1.0e10)
     rope_damping_ratio: float = _p(
         0.02, "rope.damping_ratio", "1",
         "damping ratio xi_g of the rope stretch mode, cg = 2 xi_g sqrt(kg m_q)",
@@ -152,11 +163,14 @@ class CraneParameters:
         "hoist rope length l (boom-head sheave to payload, unstretched) at the start",
         "assumed: gives a 15.5 s pendulum period, consistent with the paper's reported swing "
         "amplitudes; with kg = 9.07e6 N/m it means n eps E A = 5.4e8 N (8 falls of ~33 mm "
-        "rope)", low=0.0, low_open=True)
+        "rope); range (0, 2000] m: no hoist drum holds more rope (rope.length.start must "
+        "also be >= 1 m, the hook block at the sheaves)", low=0.0, high=2000.0, low_open=True)
     payload_mass: float = _p(
         _MQ_PAPER, "payload.mass", "kg",
         "payload mass m_q including the hook block, a point mass on the rope",
-        "paper Sect. 4.2: 50 t (slewing case)", low=0.0, low_open=True, display="t")
+        "paper Sect. 4.2: 50 t (slewing case); range [1 kg, 10000 t]: a hook block alone "
+        "weighs hundreds of kg, no crane lifts 10000 t, and a mass near 0 (1e-300) makes the "
+        "rope mode's frequency sqrt(kg/m_q) unbounded", low=1.0, high=1.0e7, display="t")
     payload_drag_coefficient: float = _p(
         1.2, "payload.drag.coefficient", "1",
         "GB/T 3811 wind force coefficient C of the payload",
@@ -164,8 +178,8 @@ class CraneParameters:
         low=0.0, high=5.0)
     payload_drag_area: float = _p(
         10.0, "payload.drag.area", "m2", "windward area of the payload",
-        "assumed: a wind-turbine hub or nacelle part of about 3 m x 3.3 m",
-        low=0.0)
+        "assumed: a wind-turbine hub or nacelle part of about 3 m x 3.3 m; range [0, 1e4] "
+        "m2: a 100 m x 100 m sail", low=0.0, high=1.0e4)
     payload_swing_damping_ratio: float = _p(
         0.01, "payload.swing.damping_ratio", "1",
         "internal damping ratio xi_q of the swing, c_theta = 2 xi_q m_q L^2 sqrt(g/L)",
@@ -216,10 +230,10 @@ class CraneParameters:
             lo, hi = m["low"], m["high"]
             if lo is not None and (v <= lo if m["low_open"] else v < lo):
                 problems.append(f"{label} [{m['unit']}]: must be {'>' if m['low_open'] else '>='}"
-                                f" {lo}")
+                                f" {lo:g}")
             if hi is not None and (v >= hi if m["high_open"] else v > hi):
                 problems.append(f"{label} [{m['unit']}]: must be {'<' if m['high_open'] else '<='}"
-                                f" {hi}")
+                                f" {hi:g}")
         return problems
 
     def check(self) -> "CraneParameters":

@@ -28,10 +28,24 @@ from .integrate import FixedStepRK4
 from .model import Constants, derive, outputs, state_problem
 from .parameters import PAPER, CraneParameters
 
-__all__ = ["CraneSimulator", "ROPE_LENGTH_MIN", "OUTPUT_NAMES"]
+__all__ = ["CraneSimulator", "ROPE_LENGTH_MIN", "OUTPUT_NAMES", "MAX_STEP_RANGE",
+           "SLACK_TIME_LIMIT_RANGE", "MAX_SUBSTEPS", "RK4_OMEGA_H_MAX"]
 
 #: Shortest rope length (m) the hoist may reach: below it the hook block meets the sheaves.
 ROPE_LENGTH_MIN = 1.0
+
+#: Valid ``max_step`` (s). Below 1e-5 s a 10 ms communication step would take over 1000
+#: RK4 sub-steps (milliseconds of work) for nothing but round-off; above 1 s RK4 cannot
+#: follow the swing (a 15 s period at 60 m of rope) nor any boom mode.
+MAX_STEP_RANGE = (1.0e-5, 1.0)
+#: Valid ``slack_time_limit`` (s): positive; an hour of slack rope is no lift any more.
+SLACK_TIME_LIMIT_RANGE = (0.0, 3600.0)
+#: Most RK4 sub-steps one communication step may take (bounded work per fmi2DoStep:
+#: about 0.1-0.4 s); a longer step is refused with a message.
+MAX_SUBSTEPS = 100_000
+#: Fixed-step RK4 is stable for omega * h < 2.83 on the imaginary axis; the stiffest mode
+#: of a parameter set must keep omega * max_step within this margin.
+RK4_OMEGA_H_MAX = 2.0
 
 #: Order of :meth:`CraneSimulator.output_values`.
 OUTPUT_NAMES = (
@@ -68,18 +82,40 @@ class CraneSimulator:
         self.slack_time = 0.0
         self.time = 0.0
         self._out: list = [0.0] * len(OUTPUT_NAMES)
+        self._h_max = MAX_SUBSTEPS * max_step
 
     # -- set-up -------------------------------------------------------------------------
     def problems(self) -> list[str]:
         """Every problem of the parameter and solver settings (empty when valid)."""
         probs = self.params.validate()
-        for name, v in (("solver.max_step", self.max_step),
-                        ("rope.slack.time_limit", self.slack_time_limit)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                probs.append(f"{name} = {v!r} [s]: must be a finite number > 0")
-        if not probs and self.params.rope_length_start < ROPE_LENGTH_MIN:
-            probs.append(f"rope_length_start (rope.length.start) = {self.params.rope_length_start}"
+        for name, v, (lo, hi) in (("solver.max_step", self.max_step, MAX_STEP_RANGE),
+                                  ("rope.slack.time_limit", self.slack_time_limit,
+                                   SLACK_TIME_LIMIT_RANGE)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                probs.append(f"{name} = {v!r} [s]: must be a finite number")
+            elif not (v > lo if lo == 0.0 else v >= lo) or v > hi:
+                probs.append(f"{name} = {v!r} [s]: must be in {'(' if lo == 0.0 else '['}"
+                             f"{lo:g}, {hi:g}] s")
+        if probs:
+            return probs
+        p = self.params
+        if p.rope_length_start < ROPE_LENGTH_MIN:
+            probs.append(f"rope_length_start (rope.length.start) = {p.rope_length_start}"
                          f" [m]: must be >= {ROPE_LENGTH_MIN} (hook block at the sheaves)")
+        # the stiffest mode at the start: the boom head's springs, and the rope's stretch
+        # between payload and boom head
+        modes = [(math.sqrt(k / p.boom_head_mass), f"boom.head.stiffness.{axis} / boom.head.mass")
+                 for axis, k in (("x", p.boom_stiffness_x), ("y", p.boom_stiffness_y),
+                                 ("z", p.boom_stiffness_z))]
+        modes.append((math.sqrt(p.rope_stiffness * (1.0 / p.payload_mass
+                                                    + 1.0 / p.boom_head_mass)),
+                      "rope.stiffness / (payload.mass, boom.head.mass)"))
+        omega, source = max(modes)
+        if omega * self.max_step > RK4_OMEGA_H_MAX:
+            probs.append(f"solver.max_step = {self.max_step!r} [s] is too long for the stiffest "
+                         f"mode of these parameters (omega = {omega:.4g} rad/s from {source}):"
+                         f" fixed-step RK4 needs omega * max_step <= {RK4_OMEGA_H_MAX:g}; set "
+                         f"solver.max_step <= {RK4_OMEGA_H_MAX / omega:.3g} s")
         return probs
 
     def configure(self):
@@ -90,6 +126,7 @@ class CraneSimulator:
             raise ValueError(f"{len(probs)} invalid crane setting(s):\n  " + "\n  ".join(probs))
         self.c = derive(self.params)
         self._rk = FixedStepRK4(self.c, self.max_step)
+        self._h_max = MAX_SUBSTEPS * self.max_step
 
     def initialize(self, wind: Sequence[float] = (0.0, 0.0, 0.0, 0.0), time: float = 0.0):
         """:meth:`configure`, then start at the static equilibrium of the parameters under
@@ -111,6 +148,10 @@ class CraneSimulator:
         Returns None, or a message saying why the step was refused (state unchanged)."""
         if not (H > 0.0 and math.isfinite(H)):
             return f"communication step size {H!r} s must be > 0"
+        if H > self._h_max:
+            return (f"a communication step of {H:g} s needs {self._rk.substeps(H):.4g} RK4 "
+                    f"sub-steps of at most solver.max_step = {self.max_step:g} s, more than "
+                    f"the {MAX_SUBSTEPS} allowed in one step: use steps <= {self._h_max:g} s")
         c0, c1, c2 = cmd
         if not math.isfinite(c0 + c1 + c2 + sum(wind, 0.0)):    # one test on the hot path
             names = ("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd", "wind.head.vel.x",
@@ -138,12 +179,16 @@ class CraneSimulator:
                     be + (bd + 0.5 * ab * s) * s, bd + ab * s, ab,
                     l + (ld + 0.5 * al_ * s) * s, ld + al_ * s, al_, wx, wy, px, py]
 
-        x = self._rk.advance(self.x, t, H, inputs)
         u_end = [al1, c0, aa, be1, c1, ab, l1, c2, al_, wx, wy, px, py]   # rates: the commands
-        problem = state_problem(x, u_end, self.c)
-        if problem:
-            return f"at t = {t + H:.6g} s: {problem}"
-        o = outputs(x, u_end, self.c)
+        try:
+            x = self._rk.advance(self.x, t, H, inputs)
+            problem = state_problem(x, u_end, self.c)
+            if problem:
+                return f"at t = {t + H:.6g} s: {problem}"
+            o = outputs(x, u_end, self.c)
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+            return (f"from t = {t:.6g} s the state left what the model can compute ({exc}): "
+                    "the motion is unstable or outside the model's validity")
         slack_time = self.slack_time + H if o.slack else 0.0
         if slack_time > self.slack_time_limit:
             return (f"rope slack for {slack_time:.3g} s at t = {t + H:.6g} s (limit "

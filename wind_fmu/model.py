@@ -65,10 +65,20 @@ variable steps, a re-run or a restored state.  Interpolation lowers the
 variance between grid points by at most ``dt / (2 T_v)`` (1.8e-4 at the head in
 the paper case; 3.4e-4 at the payload).
 
-Evaluating at a time ``t`` requires ``Y_{m+1}`` with ``m = floor(t/dt)``; the
-first call at a large ``t`` propagates the grid from 0 (about 0.3 us per grid
-point).  Time may not go back before the grid point ``t_m`` last reached: use
-:meth:`WindModel.set_state` or :meth:`WindModel.reset`.
+Evaluating at a time ``t`` requires ``Y_{m+1}`` with ``m = floor(t/dt)``.
+Within the OU's memory the grid is propagated point by point (about 0.3 us per
+grid point).  A first evaluation, or a jump, further ahead than the memory
+window ``W = min(ceil(40 T_v / dt), 2**22)`` grid points (``T_v`` the longer of
+the two probes') starts the grid afresh: ``Y`` is drawn stationary at grid point
+``m - W`` (from that point's own normals, as ``Y_0 = xi_0`` at t = 0) and
+propagated exactly to ``m`` block by block, whatever ``t`` is (start times of
+1e9 s take milliseconds).  The result is still a pure function of (seed, t)
+(and the heights); it differs from propagating all the way from t = 0 by the
+OU's forgotten memory ``exp(-W dt / T_v)`` (``e**-40 = 4e-18``, below double
+precision, whenever ``T_v <= 2**22 dt / 40``, 5243 s on the default grid), and in
+the last bits by rounding.  Runs with the same start time and seed are bitwise
+identical as stated above.  Time may not go back before the grid point ``t_m``
+last reached: use :meth:`WindModel.set_state` or :meth:`WindModel.reset`.
 
 Correlation of the two probes
 =============================
@@ -152,6 +162,10 @@ _INF = math.inf
 _ZEROS = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _MASK = (1 << BLOCK_BITS) - 1
 _CACHE_BLOCKS = 2
+#: e-folds of OU memory kept when the grid starts afresh ahead (e**-40 = 4e-18)
+MEMORY_E_FOLDS = 40.0
+#: longest memory window in grid points (bounds the work of a start or jump)
+MEMORY_WINDOW_MAX = 1 << 22
 
 
 # ---------------------------------------------------------------- pure formulas
@@ -363,6 +377,9 @@ class WindModel:
         self._lh, self._lp = lh, lp
         self._ph, self._ch = math.exp(-lh), math.sqrt(-math.expm1(-2.0 * lh))
         self._pp, self._cp = math.exp(-lp), math.sqrt(-math.expm1(-2.0 * lp))
+        lam = min(lh, lp)
+        self._window = (MEMORY_WINDOW_MAX if lam <= 0.0 else
+                        min(MEMORY_WINDOW_MAX, math.ceil(MEMORY_E_FOLDS / lam)))
         self._dirty = False
 
     # ------------------------------------------------------------- noise
@@ -383,6 +400,9 @@ class WindModel:
         """Propagate the grid until ``(Y_target, Y_target+1)`` are held."""
         if self._dirty:
             self._update_transition()
+        if target - self._n > self._window:        # beyond the OU's memory: start afresh
+            self._start_ahead(target)
+            return
         ph, ch, pp, cp = self._ph, self._ch, self._pp, self._cp
         rho, rc = self._rho, self._rc
         n = self._n
@@ -414,6 +434,44 @@ class WindModel:
         self._yh0, self._yh1, self._yp0, self._yp1 = yh0, yh1, yp0, yp1
         self._n = n
         self._lo = float(n)
+
+    def _stationary_kappa(self) -> float:
+        den = -math.expm1(-(self._lh + self._lp))          # 1 - phi_h phi_p
+        return min(1.0, self._rho * self._ch * self._cp / den) if den > 0.0 else self._rho
+
+    def _start_ahead(self, target: int) -> None:
+        """Hold ``(Y_target, Y_target+1)`` from a stationary start at grid point
+        ``s = target - window`` propagated exactly, a block of normals at a time
+        (the module docstring's "memory window")."""
+        lh, lp, ch, cp = self._lh, self._lp, self._ch, self._cp
+        rho, rc = self._rho, self._rc
+        s = target - self._window
+        xi, eta = self._noise(s >> BLOCK_BITS)
+        i = s & _MASK
+        kappa = self._stationary_kappa()
+        yh = xi[i]
+        yp = kappa * xi[i] + math.sqrt(max(0.0, 1.0 - kappa * kappa)) * eta[i]
+        j = s + 1                                   # next grid point to reach
+        if ch > 0.0 or cp > 0.0:                    # (no wind: Y is frozen)
+            while j <= target:
+                b = j >> BLOCK_BITS
+                lo = j & _MASK
+                hi = min(1 << BLOCK_BITS, lo + target + 1 - j)
+                x = normal_block(self._keys[0], b)[lo:hi]
+                e = normal_block(self._keys[1], b)[lo:hi]
+                back = np.arange(hi - lo - 1, -1, -1, dtype=np.float64)
+                yh = math.exp(-lh * (hi - lo)) * yh + ch * float(np.exp(-lh * back) @ x)
+                yp = (math.exp(-lp * (hi - lo)) * yp
+                      + cp * float(np.exp(-lp * back) @ (rho * x + rc * e)))
+                j += hi - lo
+        k = target + 1
+        xi, eta = self._noise(k >> BLOCK_BITS)
+        i = k & _MASK
+        self._yh0, self._yp0 = yh, yp
+        self._yh1 = self._ph * yh + ch * xi[i]
+        self._yp1 = self._pp * yp + cp * (rho * xi[i] + rc * eta[i])
+        self._n = target
+        self._lo = float(target)
 
     # ------------------------------------------------------------- stepping
     def advance(self, t: float) -> tuple[float, float, float, float, float, float]:

@@ -59,9 +59,8 @@ typedef struct {
     size_t n_site_dirs;
 } config;
 
-static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api, g_guid */
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api */
 static const ccn_api *g_api;        /* set once the implementation has booted */
-static char g_guid[128];            /* recorded GUID, "" if none */
 
 static void anchor(void) {}
 
@@ -349,10 +348,25 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         }
         snprintf(resources, sizeof resources, "%s/../../resources", bindir);
     }
-    char guid[sizeof g_guid] = "";
+    /* the GUID recorded in the resources named by this call, read at every call: a wrong
+     * folder is refused here and leaves nothing behind for later instantiations */
+    config rec;
+    char cfg_path[PATH_MAX + 64];
+    memset(&rec, 0, sizeof rec);
+    snprintf(cfg_path, sizeof cfg_path, "%s/%s", resources, CCN_CONFIG_FILE);
+    if (read_config(cfg_path, &rec, err, sizeof err) != 0) {
+        report(functions, instanceName, "fmi2Instantiate: %s", err);
+        return NULL;
+    }
+    free_config(&rec);
+    if (rec.guid[0] && fmuGUID && strcmp(fmuGUID, rec.guid) != 0) {
+        report(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match this "
+               "FMU's '%s' (recorded in %s)", fmuGUID, rec.guid, cfg_path);
+        return NULL;
+    }
+    char guid[128] = "";
     pthread_mutex_lock(&g_lock);
     const ccn_api *api = g_api;
-    snprintf(guid, sizeof guid, "%s", g_guid);
     pthread_mutex_unlock(&g_lock);
     if (!api) {           /* not under g_lock: boot() may wait for the GIL (Python hosts) */
         api = load_implementation(resources, guid, sizeof guid, err, sizeof err);
@@ -362,13 +376,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         }
         pthread_mutex_lock(&g_lock);
         g_api = api;
-        snprintf(g_guid, sizeof g_guid, "%s", guid);
         pthread_mutex_unlock(&g_lock);
-    }
-    if (guid[0] && fmuGUID && strcmp(fmuGUID, guid) != 0) {
-        report(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match this "
-               "FMU's '%s'", fmuGUID, guid);
-        return NULL;
     }
     char id[256], bindir[PATH_MAX];
     if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
@@ -391,7 +399,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 void fmi2FreeInstance(fmi2Component c)
 {
     const ccn_api *api = g_api;
-    if (api && c) api->freeInstance(c);
+    if (api && c) api->freeInstance(c);      /* refuses what is not a live instance */
 }
 
 FORWARD(fmi2SetDebugLogging, setDebugLogging,
