@@ -209,10 +209,11 @@ def test_garbage_state_bytes_are_refused_without_harm(fmus):
     s = Slave(fmus["Crane"]).init()
     try:
         before = s.out()
-        with pytest.raises(FMICallException) as e:
-            s.fmu.setFMUState(s.fmu.deSerializeFMUstate(b"not a state"))
+        with pytest.raises(FMICallException) as e:                 # refused at once
+            s.fmu.deSerializeFMUstate(b"not a state")
         assert e.value.status == 3                                 # fmi2Error
-        assert "could not be read" in s.errors()
+        assert "these 11 bytes are not a serialized FMU state of this FMU" in s.errors()
+        assert "previous message" not in s.errors()
         assert s.out() == before
         run_steps(s, 10)                                           # still usable
     finally:
@@ -228,7 +229,8 @@ def test_bad_parameter_is_refused_and_the_process_keeps_working(fmus):
     assert e.value.status == 3                                     # fmi2Error
     with pytest.raises(FMICallException) as e:       # and every step is refused
         s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
-    assert e.value.status == 2                                     # fmi2Discard
+    assert e.value.status == 3                       # fmi2Error: the instance is in Error
+    assert "fmi2DoStep is not allowed in state Error" in s.errors()
     log = s.errors()
     assert "payload.mass" in log and "-5.0" in log
     assert "rope.length.start" in log and "0.0" in log
@@ -247,7 +249,7 @@ def test_bad_wind_parameter_is_refused(fmus):
     assert e.value.status == 3                                     # fmi2Error
     with pytest.raises(FMICallException) as e:
         s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
-    assert e.value.status == 2
+    assert e.value.status == 3
     assert "mean.speed" in s.errors() and "-3.0" in s.errors()
     assert "turbulence.intensity" in s.errors()
     s.close()

@@ -315,11 +315,11 @@ def test_fmpy_bad_parameter_is_an_error_at_initialisation_then_a_valid_run(fmus)
         assert float(r.stdout.split("slew.angle")[1]) == pytest.approx(0.3, rel=0.01)
 
 
-def test_python_exception_is_an_error_with_its_traceback_and_the_instance_goes_on(fmus):
-    """An exception escaping the slave's code (get_real of a value reference that does not
-    exist) is fmi2Error with the traceback in the log; the instance keeps working, is
-    terminated and freed, and the next instance is fine. (Stock: fmi2Fatal, then a
-    segfault at the next fmi2Instantiate.)"""
+def test_an_unknown_value_reference_is_an_error_and_the_instance_goes_on(fmus):
+    """A value reference that does not exist is fmi2Error, refused by the native layer
+    before the slave's code runs (it used to be a Python IndexError with its traceback);
+    the instance keeps working, is terminated and freed, and the next instance is fine.
+    (Stock: fmi2Fatal, then a segfault at the next fmi2Instantiate.)"""
     s = Slave(fmus["Crane"]).init()
     try:
         before = s.out()
@@ -327,8 +327,8 @@ def test_python_exception_is_an_error_with_its_traceback_and_the_instance_goes_o
             s.fmu.getReal([4_000_000])
         assert e.value.status == 3
         log = s.errors()
-        assert "fmi2GetReal raised a Python exception" in log
-        assert "Traceback (most recent call last)" in log and "IndexError" in log
+        assert "fmi2GetReal: value reference 4000000 is not a variable of this FMU" in log
+        assert "Traceback" not in log
         assert s.out() == before
         s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
     finally:
@@ -364,9 +364,9 @@ def test_unsupported_calls_status_queries_and_reset(fmus):
         assert f.getStatus(0) == 2                                 # discard
         assert f.getRealStatus(2) == pytest.approx(3 * H)
         f.reset()                                                  # a fresh slave
-        assert s.get("payload.mass") == 50e3
         s.log.clear()
         s.init()
+        assert s.get("payload.mass") == 50e3
         s.set({"slew.rate.cmd": 0.0})
         f.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
         assert s.errors() == ""

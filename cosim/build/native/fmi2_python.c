@@ -1108,12 +1108,13 @@ static fmi2Status enterInitializationMode(fmi2Component c)
     LEAVE(st);
 }
 
-/* refused: the instance stays in initialization mode (parameters may be corrected) */
+/* refused (a bad parameter or input): fmi2Error and the Error state, from which the
+ * instance can be terminated, reset or freed */
 static fmi2Status exitInitializationMode(fmi2Component c)
 {
     ENTER(c, "fmi2ExitInitializationMode", MASK_EXIT_INIT);
     fmi2Status st = lifecycle(in, s_exit_init, "fmi2ExitInitializationMode", NULL, 0);
-    if (st == fmi2OK) in->state = S_STEP_COMPLETE;
+    in->state = st == fmi2OK ? S_STEP_COMPLETE : S_ERROR;
     LEAVE(st);
 }
 
