@@ -21,11 +21,13 @@
  *   - Every reference an instance holds (class, slave object) is owned (new reference) and
  *     stays valid whatever happens; a Python exception is logged with its traceback at
  *     fmi2Error and the call returns fmi2Error; terminate, reset and free keep working.
- *   - Return values: do_step false -> fmi2Discard; setup_experiment,
+ *   - Return values: do_step True -> fmi2OK, False -> fmi2Discard (StepFailed, fmi2Terminated
+ *     true), None (an exception the slave caught and logged) -> fmi2Error; setup_experiment,
  *     enter_initialization_mode, exit_initialization_mode or terminate returning False (the
  *     object False, not None) -> fmi2Error (the slave refused, e.g. a bad parameter).
  *   - Messages: the slave's log_queue (pythonfmu LogMsg: status, category, msg) is drained
- *     after every call, copied, and passed to the host's logger after the GIL is released.
+ *     after every call, copied, and passed to the host's logger after the GIL is released
+ *     (the instance's mutex still held).
  *     Warnings and worse always, the rest when logging is on (and, if fmi2SetDebugLogging
  *     named categories, in one of them). A slave message is a printf format with '%'
  *     escaped as "%%" (pythonfmu's convention): it is unescaped and passed as "%s", so no
