@@ -92,6 +92,26 @@ def tables() -> dict[str, str]:
             "wind-parameters": wind_table()}
 
 
+def write(path) -> None:
+    """Replace the tables in ``path`` (docs/model.md) between their markers."""
+    import re
+    from pathlib import Path
+
+    text = Path(path).read_text()
+    for marker, table in tables().items():
+        text, n = re.subn(rf"(<!-- begin {marker} -->\n).*?(\n<!-- end {marker} -->)",
+                          lambda m, t=table: m.group(1) + t + m.group(2), text, flags=re.S)
+        if n != 1:
+            raise SystemExit(f"{path}: no single table marked {marker!r}")
+    Path(path).write_text(text)
+
+
 if __name__ == "__main__":
-    for marker, text in tables().items():
-        print(f"<!-- begin {marker} -->\n{text}\n<!-- end {marker} -->\n")
+    import sys
+    from pathlib import Path
+
+    if sys.argv[1:] == ["--write"]:             # python docs/parameter_tables.py --write
+        write(Path(__file__).with_name("model.md"))
+    else:
+        for marker, text in tables().items():
+            print(f"<!-- begin {marker} -->\n{text}\n<!-- end {marker} -->\n")

@@ -49,7 +49,7 @@ def test_parameter_tables_match_the_code(marker):
     text = MODEL.read_text()
     m = re.search(rf"<!-- begin {marker} -->\n(.*?)\n<!-- end {marker} -->", text, re.S)
     assert m, f"docs/model.md has no {marker} block"
-    assert m.group(1) == _tables()[marker], "run python docs/parameter_tables.py and paste"
+    assert m.group(1) == _tables()[marker], "run python docs/parameter_tables.py --write"
 
 
 def test_every_parameter_has_a_known_provenance():
