@@ -157,11 +157,14 @@ def _closed_loop(ssp, out, anti_sway):
     ctl = _controller(port, "--duration", "105", *(["--anti-sway"] if anti_sway else []))
     bench = None
     try:
-        # (the watchdog counts simulated time: 10 s is 0.4 s of wall-clock time at factor 25,
-        # room for a loaded machine's scheduling hiccups in the controller)
-        bench = Bench(ssp, out, "--factor", "25", "--duration", "105", "--max-overruns", "0",
+        # factor 4 (the issue's): a frame is 2.5 ms of wall-clock time, so the controller
+        # (another Python process) answers within the next frame even on a loaded machine;
+        # at factor 25 (0.4 ms a frame) a busy machine delays its commands by many frames
+        # and the loop's phase margin goes (seen: 37 % instead of > 50 % less swing). The
+        # watchdog counts simulated time: 10 s is 2.5 s of wall-clock time here.
+        bench = Bench(ssp, out, "--factor", "4", "--duration", "105", "--max-overruns", "0",
                       "--command-timeout", "10", "--quiet", "--no-plots", listen=port,
-                      timeout=90)
+                      timeout=180)
         assert bench.wait() == 0, bench.stderr
         cout, cerr = ctl.communicate(timeout=30)
         assert ctl.returncode == 0, cout + cerr
