@@ -3,6 +3,8 @@
     crane-cosim run [SCENARIO] [--stop T] [--step H] [--out DIR] [--no-plots] [--seed N]
                     [--set crane.payload.mass=2e4 ...] [--slew PROFILE] [--luff PROFILE]
                     [--hoist PROFILE] [--parameter-set NAME] [--ssp PATH]
+                    [--faults FILE [--fault-columns]]
+                    [--checkpoint FILE [--checkpoint-every S]] [--resume FILE]
     crane-cosim list [scenarios|parameter-sets|variables]
     crane-cosim plot RESULTS.csv [--out DIR]
     crane-cosim build [--out DIR]
@@ -124,12 +126,20 @@ def _cmd_run(a) -> int:
         drives = {f"crane.{k}": v for k, v in drives.items()}
     out = Path(a.out)
     record = [c.strip() for c in a.record.split(",") if c.strip()] if a.record else None
+    manipulators, extra, checkpoint, resume = _faults_and_checkpoints(a)
     with _Interrupts() as intr:
         res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
                   step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
                   record=record, keep=COLUMNS, overrides=overrides, drives=drives,
                   seed=a.seed, plots=not a.no_plots,
-                  progress=None if not a.no_progress else False, hooks=[intr.hook])
+                  progress=None if not a.no_progress else False, hooks=[intr.hook],
+                  manipulators=manipulators, extra_columns=extra, checkpoint=checkpoint,
+                  resume=resume)
+    if resume is not None and resume.note:
+        print(f"crane-cosim: resume: {resume.note}", file=sys.stderr)
+    if checkpoint is not None and checkpoint.written:
+        print(f"checkpoint: {checkpoint.path} (t = {checkpoint.time:g} s, "
+              f"{checkpoint.size / 1024:.1f} KiB)")
     rate = (res.reached - res.start_time) / res.wall_time if res.wall_time > 0 else math.nan
     print(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
           f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
@@ -153,6 +163,11 @@ def _cmd_run(a) -> int:
     sc = get_scenario(scenario)
     if not all(c in res.data for c in COLUMNS):
         return 0                                  # --record without what the summary needs
+    if resume is not None:                        # the summary needs the whole run
+        data = read_csv(res.csv) if res.csv else None
+        if data is None or not len(data["time"]) or data["time"][0] != res.start_time:
+            return 0
+        res.data = data
     baseline = None
     note = ""
     if sc.baseline:
@@ -164,6 +179,34 @@ def _cmd_run(a) -> int:
                     "increments over the windless case)")
     print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters, res.ssp), note))
     return 0
+
+
+def _faults_and_checkpoints(a):
+    """The manipulators and flag columns of ``--faults``, the ``--checkpoint`` writer and the
+    ``--resume`` reader (the checkpoint is read and verified here, before anything runs)."""
+    manipulators, extra, checkpoint, resume = [], [], None, None
+    if a.fault_columns and not a.faults:
+        raise UsageError("--fault-columns needs --faults FILE")
+    if a.checkpoint_every is not None and not a.checkpoint:
+        raise UsageError("--checkpoint-every needs --checkpoint FILE")
+    if a.faults:
+        from ..faults import build_manipulators, load_schedule, system_interface
+        from .run import default_ssp
+
+        schedule = load_schedule(a.faults)
+        variables, connected = system_interface(a.ssp or default_ssp())
+        manipulators = build_manipulators(schedule, variables, connected)
+        if a.fault_columns:
+            extra = schedule.columns()
+    if a.resume:
+        from .checkpoint import Resume
+
+        resume = Resume(a.resume)
+    if a.checkpoint:
+        from .checkpoint import Checkpointer
+
+        checkpoint = Checkpointer(a.checkpoint, a.checkpoint_every)
+    return manipulators, extra, checkpoint, resume
 
 
 def _cmd_list(a) -> int:
@@ -254,6 +297,18 @@ def main(argv=None) -> int:
     r.add_argument("--parameter-set", help="parameter set of the SSP (default: the scenario's)")
     r.add_argument("--ssp", help="SSP package (default: the project's, built into the user "
                                  "cache on first use; `crane-cosim cache` prints where)")
+    r.add_argument("--faults", metavar="FILE",
+                   help="fault schedule (TOML [[fault]] entries; README 'Fault injection')")
+    r.add_argument("--fault-columns", action="store_true",
+                   help="record fault.<name> columns: 1 while a fault is active, else 0")
+    r.add_argument("--checkpoint", metavar="FILE",
+                   help="write a checkpoint to FILE at the end of the run (and on Ctrl-C); it "
+                        "always holds the latest")
+    r.add_argument("--checkpoint-every", type=float, metavar="S",
+                   help="also every S seconds of simulation time")
+    r.add_argument("--resume", metavar="FILE",
+                   help="continue from the checkpoint FILE (same scenario and options) to "
+                        "--stop")
     li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
     li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"])
     li.add_argument("--ssp")

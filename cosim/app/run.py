@@ -25,7 +25,7 @@ import numpy as np
 
 from ..engine.execution import Execution, split_name
 from ..engine.manipulators import InputProfiles
-from ..engine.observers import CsvRecorder, MemoryRecorder, Progress
+from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
 from ..engine.slaves import SlaveError
 from ..engine.system import load_system
 from .profiles import parse_profile
@@ -109,7 +109,8 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         keep: Sequence[str] | str | None = "all", overrides: dict | None = None,
         drives: dict | None = None, seed: int | None = None, progress: bool | None = None,
         plots: bool = False, observers: Sequence = (), manipulators: Sequence = (),
-        hooks: Sequence[Callable] = (), clock=None) -> RunResult:
+        hooks: Sequence[Callable] = (), clock=None, extra_columns: Sequence = (),
+        checkpoint=None, resume=None) -> RunResult:
     """Run ``scenario`` (a name of :data:`~.scenarios.SCENARIOS`, a :class:`Scenario`, or
     None for a bare SSP run with its default parameter set and no drives).
 
@@ -122,6 +123,9 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     stem (default the scenario's name; a second run writing the same name at the same time
     gets a unique one). ``observers``: ``(observer, columns, every)`` triples;
     ``manipulators`` and ``hooks`` are added to the execution; ``clock`` paces it.
+    ``extra_columns``: ``[(name, f(t))]`` appended to the recorded rows (e.g. the fault
+    flags). ``checkpoint``: a :class:`~.checkpoint.Checkpointer`; ``resume``: a
+    :class:`~.checkpoint.Resume` (the run continues from its state to the stop time).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     label = name or (sc.name if sc else "run")
@@ -182,14 +186,27 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
                                f"cannot record {c}: no component {comp!r}; valid: "
                                f"{sorted(ex.slaves)}")
         kept = cols if keep == "all" else [c for c in (keep or []) if c in cols]
-        ex.add_observer(mem, kept, every)
+        extra = list(extra_columns)
+        mem_extra = [c for c in extra if keep == "all" or c[0] in (keep or [])]
+        gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
+        ex.add_observer(gate(ExtraColumns(mem, mem_extra) if mem_extra else mem), kept, every)
         if out_dir is not None:
             csv_rec = CsvRecorder(Path(out_dir) / f"{label}.csv")
-            ex.add_observer(csv_rec, cols, every)
+            ex.add_observer(gate(ExtraColumns(csv_rec, extra) if extra else csv_rec, csv_rec),
+                            cols, every)
         for obs, ocols, oevery in observers:
-            ex.add_observer(obs, ocols, oevery)
+            ex.add_observer(gate(obs), ocols, oevery)
         for hook in hooks:
             ex.add_step_hook(hook)
+        if checkpoint is not None or resume is not None:
+            from .checkpoint import run_options
+
+            options = run_options(sc, pset, output_interval, cols, extra, profiles,
+                                  sc.look_ahead if sc else False)
+            if resume is not None:
+                resume.check(ex, options, ex.start_time + n_steps * step)
+            if checkpoint is not None:
+                checkpoint.attach(ex, options, csv_rec)
         show = False if progress is None else progress
         if progress is None:
             import sys
@@ -199,7 +216,11 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
                         cols[:1], max(every, round(1.0 / step)))
         try:
             ex.initialize()
+            if resume is not None:
+                resume.restore(ex)
             ex.simulate_until(ex.start_time + n_steps * step)
+            if checkpoint is not None:
+                checkpoint.final(ex)
         except SlaveError as e:
             error = e
     finally:

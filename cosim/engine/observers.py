@@ -16,7 +16,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-__all__ = ["Observer", "CsvRecorder", "MemoryRecorder", "Progress", "read_csv"]
+__all__ = ["Observer", "CsvRecorder", "MemoryRecorder", "Progress", "ExtraColumns", "read_csv"]
 
 
 class Observer(Protocol):
@@ -94,6 +94,27 @@ class CsvRecorder:
         self._write([repr(float(t)), *(repr(float(v)) for v in row)])
         self.rows += 1
         self.last_time = t
+
+    def continue_from(self, data: bytes, rows: int, last_time: float) -> None:
+        """Start the file with ``data`` (the header and ``rows`` whole rows of an earlier
+        run, up to ``last_time``) instead of a header: a resumed run continues its CSV."""
+        try:
+            self._f.write(data.decode("utf-8"))
+            self._f.flush()
+        except OSError as e:
+            raise OSError(e.errno, f"writing {self.path} failed ({e.strerror})") from None
+        self._good = self._f.tell()
+        self.rows, self.last_time = rows, last_time
+
+    def position(self) -> dict:
+        """Where the file is: ``{"file", "part", "rows", "bytes", "last_time"}`` (``bytes``:
+        the length of the whole rows written, which are on disk in ``part`` until
+        :meth:`finish` renames it to ``file``)."""
+        import os
+
+        return {"file": os.path.abspath(self.path), "part": os.path.abspath(self._part),
+                "rows": self.rows,
+                "bytes": self._good, "last_time": self.last_time}
 
     def finish(self) -> None:
         """Close and move the rows into place (nothing replaces ``path`` if no row was
@@ -184,6 +205,25 @@ class Progress:
 
     def finish(self):
         self._bar.close()
+
+
+class ExtraColumns:
+    """Wrap an observer: ``columns`` (``[(name, f(t))]``) computed from the time are
+    appended to every row (e.g. the flags of active faults)."""
+
+    def __init__(self, observer: Observer, columns: Sequence):
+        self.observer = observer
+        self.names = [n for n, _ in columns]
+        self._fns = [f for _, f in columns]
+
+    def start(self, columns):
+        self.observer.start([*columns, *self.names])
+
+    def sample(self, t, row):
+        self.observer.sample(t, [*row, *(f(t) for f in self._fns)])
+
+    def finish(self):
+        self.observer.finish()
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
