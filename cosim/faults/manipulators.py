@@ -306,7 +306,8 @@ def _need(f: Fault, name: str, causality: str, variables, connected=()):
                          "variables`)")
     c, typ = variables[name]
     if c != causality or typ != "Real":
-        raise FaultError(f"{w}: {name} is a {c} {typ}; {f.kind} needs a Real {causality}")
+        raise FaultError(f"{w}: {name} is {'an' if c[0] in 'aeiou' else 'a'} {c} {typ}; "
+                         f"{f.kind} needs a Real {causality}")
     if causality == "input" and name in connected and f.kind != "gust":
         raise FaultError(f"{w}: {name} is a connected input, not a command")
 
