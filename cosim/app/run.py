@@ -125,7 +125,8 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     ``manipulators`` and ``hooks`` are added to the execution; ``clock`` paces it.
     ``extra_columns``: ``[(name, f(t))]`` appended to the recorded rows (e.g. the fault
     flags). ``checkpoint``: a :class:`~.checkpoint.Checkpointer`; ``resume``: a
-    :class:`~.checkpoint.Resume` (the run continues from its state to the stop time).
+    :class:`~.checkpoint.Resume` (the run continues from its state to the stop time; the
+    CSV continues the earlier run's when found, ``data`` holds the rows after the resume).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     label = name or (sc.name if sc else "run")

@@ -261,7 +261,7 @@ def check_identity(ckpt: Checkpoint, identity: dict) -> None:
             "or faults)", "step": "another communication step",
             "start_time": "another start time"}
     for key in [k for k in what if k in saved or k in identity] + sorted(
-            set(saved) | set(identity) - set(what)):
+            (set(saved) | set(identity)) - set(what)):
         d = _differs(saved.get(key), identity.get(key), f"{key}.")
         if d:
             raise CheckpointError(f"checkpoint {ckpt.path} is of {what.get(key, 'other options')}"
