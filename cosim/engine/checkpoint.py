@@ -19,7 +19,8 @@ floats go through JSON as ``repr`` does, which round-trips every double exactly.
 Identity (:func:`execution_identity`): the system's name and a SHA-256 of its
 ``SystemStructure.ssd``; per component the FMU's model name, GUID (a new one per build) and
 the SHA-256 of the FMU file; the communication step and start time; the applied parameters
-(``{component: {variable: value}}``) and the manipulators' identities (``identity()`` if
+(``{component: {variable: value}}``, and their SHA-256 over canonical JSON) and the
+manipulators' identities (``identity()`` if
 they have one, else the class name). An application adds its options. :func:`check_identity`
 names the first difference.
 """
@@ -81,9 +82,11 @@ def execution_identity(ex) -> dict:
         if system is not None and name in system.components:
             ident["fmu_sha256"] = file_sha256(system.components[name].fmu)
         comps[name] = ident
+    params = {c: {k: _plain(v) for k, v in sorted(p.items())}
+              for c, p in sorted(ex.parameters.items())}
     ident = {"components": comps, "step": ex.step_size, "start_time": ex.start_time,
-             "parameters": {c: {k: _plain(v) for k, v in sorted(p.items())}
-                            for c, p in sorted(ex.parameters.items())},
+             "parameters": params,
+             "parameters_sha256": hashlib.sha256(_json(params).encode()).hexdigest(),
              "manipulators": [_manipulator_identity(m) for m in ex.algorithm.manipulators]}
     if system is not None:
         ssd = Path(system.root) / "SystemStructure.ssd"
