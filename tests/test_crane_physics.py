@@ -1,13 +1,23 @@
-"""Physics checks of the crane library against closed forms (MODEL.md section 7)."""
+"""Physics checks of the crane library against closed forms (docs/model.md section 14)."""
 
 import math
 
 import numpy as np
 import pytest
-
-from crane_fmu import (PAPER, Held, SmoothRate, derive, drive_inputs, energy, evaluate,
-                       outputs, simulate_reference, static_equilibrium)
 from crane_helpers import UNDAMPED, held_inputs, perturbed_start, zero_crossings
+
+from crane_fmu import (
+    PAPER,
+    Held,
+    SmoothRate,
+    derive,
+    drive_inputs,
+    energy,
+    evaluate,
+    outputs,
+    simulate_reference,
+    static_equilibrium,
+)
 
 
 def total_energy(t, X, inputs, c):
@@ -25,7 +35,7 @@ def test_energy_constant_with_drives_at_rest_and_no_damping():
     E = total_energy(t, X, inputs, c)
     kin = np.array([energy(x.tolist(), inputs(tt), c)[0] for tt, x in zip(t, X)])
     drift = np.max(np.abs(E - E[0]))
-    assert drift / abs(E[0]) < 1e-8                 # the issue's criterion
+    assert drift / abs(E[0]) < 1e-8                 # docs/model.md section 14
     assert drift / kin.max() < 1e-8                  # and against the energy that moves
     assert kin.max() > 1e3                           # the run really oscillates
 
@@ -178,7 +188,8 @@ def test_drive_work_equals_energy_change(which):
     x0 = static_equilibrium(p)
     t, Y = simulate_reference(c, x0, inputs, (0.0, 25.0), t_eval=np.linspace(0, 25, 51),
                               breakpoints=bps,
-                              extra=lambda tt, x, u: drive_power(tt, x, u, c), rtol=1e-12, atol=1e-12)
+                              extra=lambda tt, x, u: drive_power(tt, x, u, c), rtol=1e-12,
+                              atol=1e-12)
     X, W = Y[:, :12], Y[:, 12]
     E = total_energy(t, X, inputs, c)
     dE = E - E[0]

@@ -26,8 +26,6 @@ feeds a connection, one ``get_reals``: the fewest FMI calls the data flow allows
 
 from __future__ import annotations
 
-from typing import Sequence
-
 from .manipulators import Manipulator
 from .observers import Observer
 from .slaves import Slave
@@ -262,7 +260,8 @@ class FixedStepJacobi:
         for s in self.slaves.values():
             s.step(t, h)
         t1 = self.t0 + (self.k + 1) * h
-        self._filter_outputs(t1)
+        if self._out_filters:
+            self._filter_outputs(t1)
         self._transfer()
         self.k += 1
         self._observe(t1)
