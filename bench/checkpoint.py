@@ -55,8 +55,12 @@ def main() -> None:
     ap.add_argument("--writes", type=int, default=50)
     a = ap.parse_args()
     from cosim.app.run import default_ssp
-    from cosim.engine.checkpoint import (execution_identity, read_checkpoint,
-                                         restore_checkpoint, write_checkpoint)
+    from cosim.engine.checkpoint import (
+        execution_identity,
+        read_checkpoint,
+        restore_checkpoint,
+        write_checkpoint,
+    )
 
     ssp = default_ssp(quiet=True)
     with tempfile.TemporaryDirectory() as tmp:

@@ -128,9 +128,9 @@ def test_sigint_writes_the_checkpoint_at_the_interruption_and_resume_continues(f
               "--no-plots", "--no-progress", "--name", "r", "--stop", 600]
     crane_cosim("run", *common, "--out", tmp_path / "full")
     ck = tmp_path / "ck"
-    p = subprocess.Popen(EXE + ["run"] + [str(a) for a in common] + ["--out", str(tmp_path / "part"),
-                                                            "--checkpoint", str(ck),
-                                                            "--checkpoint-every", "10"],
+    args = ["run", *common, "--out", tmp_path / "part", "--checkpoint", ck,
+            "--checkpoint-every", 10]
+    p = subprocess.Popen(EXE + [str(a) for a in args],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120

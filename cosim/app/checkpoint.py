@@ -26,8 +26,14 @@ import time
 import types
 from pathlib import Path
 
-from ..engine.checkpoint import (CheckpointError, check_identity, execution_identity,
-                                 read_checkpoint, restore_checkpoint, write_checkpoint)
+from ..engine.checkpoint import (
+    CheckpointError,
+    check_identity,
+    execution_identity,
+    read_checkpoint,
+    restore_checkpoint,
+    write_checkpoint,
+)
 
 __all__ = ["Checkpointer", "Resume", "CheckpointError", "run_options"]
 

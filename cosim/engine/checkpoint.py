@@ -119,8 +119,8 @@ def _differs(saved, now, path: str) -> str | None:
         return None
     if _json(saved) != _json(now):
         s, n = _json(saved), _json(now)
-        short = (lambda x: x if len(x) <= 60 else x[:57] + "...")
-        return f"{path.rstrip('.')}: {short(s)} (now {short(n)})"
+        s, n = (x if len(x) <= 60 else x[:57] + "..." for x in (s, n))
+        return f"{path.rstrip('.')}: {s} (now {n})"
     return None
 
 

@@ -109,11 +109,13 @@ class CsvRecorder:
         """Start the file with ``data`` (the header and ``rows`` whole rows of an earlier
         run, up to ``last_time``) instead of a header: a resumed run continues its CSV."""
         try:
-            self._f.write(data.decode("utf-8"))
-            self._f.flush()
+            view = memoryview(bytes(data))
+            while view:
+                n = self._f.write(view)
+                view = view[n:]
         except OSError as e:
             raise OSError(e.errno, f"writing {self.path} failed ({e.strerror})") from None
-        self._good = self._f.tell()
+        self._good = len(data)
         self.rows, self.last_time = rows, last_time
 
     def position(self) -> dict:
@@ -123,8 +125,7 @@ class CsvRecorder:
         import os
 
         return {"file": os.path.abspath(self.path), "part": os.path.abspath(self._part),
-                "rows": self.rows,
-                "bytes": self._good, "last_time": self.last_time}
+                "rows": self.rows, "bytes": self._good, "last_time": self.last_time}
 
     def finish(self) -> None:
         """Close and move the rows into place (nothing replaces ``path`` if no row was

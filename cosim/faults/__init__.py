@@ -7,10 +7,21 @@ the execution core (:mod:`.manipulators`), for repeatable offline fault tests in
 >>> run("paper-slew-50t", manipulators=mans, extra_columns=sched.columns())  # doctest: +SKIP
 """
 
-from .manipulators import (DRIVE_RATES, GUST_INPUTS, DelayFault, DriveLimitFault,
-                           DriveStuckFault, DropCommandsFault, DropDecision, FreezeFault,
-                           GustFault, NoiseFault, OffsetFault, build_manipulators,
-                           system_interface)
+from .manipulators import (
+    DRIVE_RATES,
+    GUST_INPUTS,
+    DelayFault,
+    DriveLimitFault,
+    DriveStuckFault,
+    DropCommandsFault,
+    DropDecision,
+    FreezeFault,
+    GustFault,
+    NoiseFault,
+    OffsetFault,
+    build_manipulators,
+    system_interface,
+)
 from .schedule import KINDS, Fault, FaultError, FaultSchedule, load_schedule, parse_schedule
 
 __all__ = ["load_schedule", "parse_schedule", "Fault", "FaultSchedule", "FaultError", "KINDS",

@@ -228,7 +228,7 @@ def load_schedule(path: str | Path) -> FaultSchedule:
     try:
         import tomllib
     except ModuleNotFoundError:                         # Python 3.10
-        import tomli as tomllib                          # type: ignore[no-redef]
+        import tomli as tomllib  # type: ignore[no-redef]
     path = Path(path)
     try:
         text = path.read_bytes().decode("utf-8")
