@@ -1,0 +1,107 @@
+"""Build one FMU: stage its packages and slave script, compile the hot path (mypyc), build it
+with pythonfmu, complete its modelDescription.xml, install the native FMI layer; and check a
+built FMU (fmpy's validation and a step in a fresh process).
+
+Run the build as its own process: pythonfmu imports the slave module into the building
+process, and an FMU loaded later in that process would run that copy, not the bundled one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from .accelerate import COMPILED_MODULES, compile_modules
+from .fmi2_model_description import patch_model_description
+from .native import NativeLayer, install_native
+from .sources import FMUS, package_dir
+from .zips import rewrite_zip
+
+__all__ = ["build_fmu", "check_fmu"]
+
+
+def build_fmu(name: str, out: Path, native: NativeLayer | None = None) -> Path:
+    """Build and patch one FMU, with the native FMI layer unless ``native`` is None;
+    returns its path."""
+    from pythonfmu import FmuBuilder
+
+    from crane_cosim_fmi.table import UNITS
+
+    script_pkg, script, packages, table_module = FMUS[name]
+    table = importlib.import_module(table_module).VARIABLES
+    with tempfile.TemporaryDirectory() as stage_dir:
+        stage = Path(stage_dir)
+        bundled = []
+        for pkg in packages:
+            dst = stage / pkg
+            shutil.copytree(package_dir(pkg), dst,
+                            ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so"))
+            bundled.append(dst)
+        shutil.copy(package_dir(script_pkg) / script, stage / script)
+        runtime, warning = compile_modules(stage, COMPILED_MODULES.get(name, []))
+        if warning:
+            print(f"warning: {name}.fmu: {warning}", file=sys.stderr)
+        bundled += runtime                     # mypyc's shared runtime, at the resources root
+        fmu = Path(FmuBuilder.build_FMU(stage / script, dest=stage / "out",
+                                        project_files=bundled, canGetAndSetFMUstate=True,
+                                        canSerializeFMUstate=True))
+        with zipfile.ZipFile(fmu) as z:
+            md = z.read("modelDescription.xml")
+        md = patch_model_description(md, table, UNITS)
+        rewrite_zip(fmu, {"modelDescription.xml": md})
+        if native is not None:
+            root = ET.fromstring(md)
+            install_native(fmu, root.find("CoSimulation").get("modelIdentifier"),
+                           root.get("guid"), native)
+        out.mkdir(parents=True, exist_ok=True)
+        target = out / f"{name}.fmu"
+        tmp = target.with_suffix(".fmu.tmp")
+        shutil.copy(fmu, tmp)
+        tmp.replace(target)
+    return target
+
+
+_SMOKE = textwrap.dedent("""
+    import sys
+    from fmpy import read_model_description, extract
+    from fmpy.fmi2 import FMU2Slave
+    path = sys.argv[1]
+    md = read_model_description(path)
+    import shutil, tempfile
+    d = extract(path, unzipdir=tempfile.mkdtemp(prefix="crane-cosim-smoke-"))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="smoke")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode(); s.exitInitializationMode()
+    s.doStep(0.0, 0.01)
+    outs = [v.valueReference for v in md.modelVariables
+            if v.causality == "output" and v.type == "Real"]
+    vals = s.getReal(outs)
+    s.terminate(); s.freeInstance()
+    shutil.rmtree(d, ignore_errors=True)
+    assert all(v == v for v in vals), vals
+    print(len(vals), "outputs ok")
+""")
+
+
+def check_fmu(path: Path) -> None:
+    """Validate with fmpy and take one step in a fresh process; raise on any problem."""
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(path))
+    if problems:
+        raise RuntimeError(f"{path.name} does not validate:\n  " + "\n  ".join(problems))
+    r = subprocess.run([sys.executable, "-c", _SMOKE, str(path)], capture_output=True,
+                       text=True, timeout=120)
+    if r.returncode != 0:
+        raise RuntimeError(f"{path.name} failed its smoke run:\n{r.stdout}\n{r.stderr}")
+
+
