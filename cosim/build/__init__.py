@@ -34,9 +34,11 @@ __all__ = ["main", "build_all"]
 
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
-              quiet: bool = False) -> dict[str, Path]:
+              quiet: bool = False, host_python: bool = False) -> dict[str, Path]:
     """Build the FMUs ``names`` (default all) into ``out``, and the SSP when all are built;
-    returns ``{name: path}`` with ``"SSP"`` for the package."""
+    returns ``{name: path}`` with ``"SSP"`` for the package. The FMUs are portable (they
+    carry their Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native layer,
+    or a Python without a shared libpython: then with a warning)."""
     from .fmus import build_fmu, check_fmu
     from .native import compile_native
     from .sources import FMUS
@@ -60,9 +62,25 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
                 say(f"native FMI layer compiled with {native.compiler} for Python "
                     f"{sys.version_info.major}.{sys.version_info.minor} in "
                     f"{time.perf_counter() - t0:.1f} s")
+        runtime = None
+        if native is not None and not host_python:
+            from .runtime import collect_runtime
+
+            t0 = time.perf_counter()
+            try:
+                runtime = collect_runtime(Path(work) / "runtime")
+            except RuntimeError as e:
+                print(f"WARNING: {e}; the FMUs use the host's Python (as --host-python)",
+                      file=sys.stderr)
+            else:
+                say(f"embedded runtime collected (Python {runtime.python}, numpy "
+                    f"{runtime.numpy}, {runtime.size / 1e6:.0f} MB unpacked) in "
+                    f"{time.perf_counter() - t0:.1f} s")
+        elif host_python:
+            say("--host-python: the FMUs use the Python of the process that loads them")
         for name in names:
             t0 = time.perf_counter()
-            built[name] = path = build_fmu(name, out, native)
+            built[name] = path = build_fmu(name, out, native, runtime)
             if check:
                 check_fmu(path)
             say(f"{path} built{' and checked' if check else ''} "
@@ -86,12 +104,15 @@ def main(argv=None) -> int:
     ap.add_argument("--stock-binary", action="store_true",
                     help="keep pythonfmu's stock linux64 binary instead of compiling the "
                          "native FMI layer (for comparisons)")
+    ap.add_argument("--host-python", action="store_true",
+                    help="small FMUs that use the host's Python (in a C host: the build's "
+                         "Python) instead of carrying their own runtime (the default)")
     ap.add_argument("names", nargs="*", default=list(FMUS),
                     help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
     args = ap.parse_args(argv)
     try:
         build_all(args.out, args.names, check=not args.no_check,
-                  stock_binary=args.stock_binary)
+                  stock_binary=args.stock_binary, host_python=args.host_python)
     except ValueError as e:
         ap.error(str(e))
     return 0

@@ -27,9 +27,10 @@ from .zips import rewrite_zip
 __all__ = ["build_fmu", "check_fmu"]
 
 
-def build_fmu(name: str, out: Path, native: NativeLayer | None = None) -> Path:
-    """Build and patch one FMU, with the native FMI layer unless ``native`` is None;
-    returns its path."""
+def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=None) -> Path:
+    """Build and patch one FMU, with the native FMI layer unless ``native`` is None, and the
+    embedded Python runtime ``runtime`` (a :class:`.runtime.Runtime`: a portable FMU) unless
+    that is None (an FMU that uses the host's Python); returns its path."""
     from pythonfmu import FmuBuilder
 
     from crane_cosim_fmi.table import UNITS
@@ -45,10 +46,10 @@ def build_fmu(name: str, out: Path, native: NativeLayer | None = None) -> Path:
                             ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so"))
             bundled.append(dst)
         shutil.copy(package_dir(script_pkg) / script, stage / script)
-        runtime, warning = compile_modules(stage, COMPILED_MODULES.get(name, []))
+        mypyc_runtime, warning = compile_modules(stage, COMPILED_MODULES.get(name, []))
         if warning:
             print(f"warning: {name}.fmu: {warning}", file=sys.stderr)
-        bundled += runtime                     # mypyc's shared runtime, at the resources root
+        bundled += mypyc_runtime               # mypyc's shared runtime, at the resources root
         fmu = Path(FmuBuilder.build_FMU(stage / script, dest=stage / "out",
                                         project_files=bundled, canGetAndSetFMUstate=True,
                                         canSerializeFMUstate=True))
@@ -59,7 +60,7 @@ def build_fmu(name: str, out: Path, native: NativeLayer | None = None) -> Path:
         if native is not None:
             root = ET.fromstring(md)
             install_native(fmu, root.find("CoSimulation").get("modelIdentifier"),
-                           root.get("guid"), native)
+                           root.get("guid"), native, runtime)
         out.mkdir(parents=True, exist_ok=True)
         target = out / f"{name}.fmu"
         tmp = target.with_suffix(".fmu.tmp")

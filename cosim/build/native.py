@@ -17,12 +17,14 @@ from .sources import NATIVE_SOURCE
 from .zips import rewrite_zip
 
 __all__ = ["NativeLayer", "compile_native", "python_record", "install_native",
-           "PYTHON_RECORD", "IMPL_SUFFIX"]
+           "PYTHON_RECORD", "IMPL_SUFFIX", "WORKER_SUFFIX"]
 
 #: the record of the build's Python in the FMU (read by native/fmi2_loader.c)
 PYTHON_RECORD = "resources/crane_cosim_python.cfg"
 #: the implementation library beside binaries/linux64/<id>.so (CCN_IMPL_SUFFIX in C)
 IMPL_SUFFIX = "-python.so"
+#: the out-of-process worker beside it (CCN_WORKER_SUFFIX in C)
+WORKER_SUFFIX = "-worker"
 
 @dataclass(frozen=True)
 class NativeLayer:
@@ -30,6 +32,7 @@ class NativeLayer:
     ``binaries/linux64/<id>.so`` and the implementation as ``<id>-python.so``."""
     loader: Path
     impl: Path
+    worker: Path
     compiler: str
 
 
@@ -66,13 +69,15 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     if not (headers / "fmi2Functions.h").is_file():
         return give_up(f"no FMI 2.0 headers in {headers}")
     work.mkdir(parents=True, exist_ok=True)
-    loader, impl = work / "loader.so", work / "impl.so"
-    flags = ["-O2", "-shared", "-fPIC", "-Wall", "-Wextra", "-fvisibility=hidden",
-             f"-I{NATIVE_SOURCE}", f"-I{headers}", "-Wl,-Bsymbolic", "-pthread"]
+    loader, impl, worker = work / "loader.so", work / "impl.so", work / "worker"
+    common = ["-O2", "-Wall", "-Wextra", f"-I{NATIVE_SOURCE}", f"-I{headers}", "-pthread"]
+    flags = common + ["-shared", "-fPIC", "-fvisibility=hidden", "-Wl,-Bsymbolic"]
     steps = [
-        cmd0 + flags + [str(NATIVE_SOURCE / "fmi2_loader.c"), "-o", str(loader), "-ldl"],
-        cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete",
-                        str(NATIVE_SOURCE / "fmi2_python.c"), "-o", str(impl)],
+        cmd0 + flags + [str(NATIVE_SOURCE / "fmi2_loader.c"), str(NATIVE_SOURCE / "fmi2_proxy.c"),
+                        "-o", str(loader), "-ldl"],
+        cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete", str(NATIVE_SOURCE / "fmi2_python.c"),
+                        str(NATIVE_SOURCE / "fmi2_embed.c"), "-o", str(impl)],
+        cmd0 + common + [str(NATIVE_SOURCE / "fmi2_worker.c"), "-o", str(worker), "-ldl"],
     ]
     for cmd in steps:
         try:
@@ -83,7 +88,7 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
             return give_up(f"{' '.join(cmd)} failed:\n{r.stderr.strip()}")
         if r.stderr.strip():                   # warnings: show them, the build goes on
             print(r.stderr.strip(), file=sys.stderr)
-    return NativeLayer(loader, impl, cmd0[0])
+    return NativeLayer(loader, impl, worker, cmd0[0])
 
 
 def _libpython() -> str:
@@ -101,13 +106,19 @@ def _libpython() -> str:
     return ""
 
 
-def python_record(guid: str) -> str:
-    """The text of ``resources/crane_cosim_python.cfg``: the Python the FMU is built with,
-    for the native layer to load in a C host (overridable: CRANE_COSIM_PYTHON_LIB,
-    CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)."""
+def python_record(guid: str, runtime=None) -> str:
+    """The text of ``resources/crane_cosim_python.cfg``: the Python that runs the model, for
+    the native layer (overridable: CRANE_COSIM_PYTHON_LIB, CRANE_COSIM_PYTHON_HOME,
+    CRANE_COSIM_PYTHON_PATH). With ``runtime`` (a :class:`.runtime.Runtime`): the embedded
+    runtime, by paths relative to ``resources/``; without: the build's own Python, by
+    absolute paths (``--host-python``)."""
+    if runtime is not None:
+        lines = ["# the FMU's embedded Python runtime (paths relative to resources/)",
+                 *runtime.record, f"guid={guid}"]
+        return "\n".join(lines) + "\n"
     paths = sysconfig.get_paths()
     sites = list(dict.fromkeys([paths["purelib"], paths["platlib"]]))
-    lines = ["# written by cosim/build.py: the Python this FMU was built with",
+    lines = ["# the Python this FMU was built with (--host-python)", "kind=host-python",
              f"# by {sys.executable}",
              f"version={sys.version_info.major}.{sys.version_info.minor}",
              f"libpython={_libpython()}",
@@ -117,11 +128,16 @@ def python_record(guid: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def install_native(fmu: Path, model_identifier: str, guid: str, native: NativeLayer) -> None:
-    """Put the native layer and the Python record into the built FMU ``fmu``."""
+def install_native(fmu: Path, model_identifier: str, guid: str, native: NativeLayer,
+                   runtime=None) -> None:
+    """Put the native layer, the worker, the Python record and (portable FMU) the embedded
+    runtime ``runtime`` into the built FMU ``fmu``."""
     so = f"binaries/linux64/{model_identifier}.so"
-    rewrite_zip(fmu, {so: native.loader.read_bytes()},
-                 {f"binaries/linux64/{model_identifier}{IMPL_SUFFIX}": native.impl.read_bytes(),
-                  PYTHON_RECORD: python_record(guid).encode()})
+    add = {f"binaries/linux64/{model_identifier}{IMPL_SUFFIX}": native.impl.read_bytes(),
+           f"binaries/linux64/{model_identifier}{WORKER_SUFFIX}": native.worker.read_bytes(),
+           PYTHON_RECORD: python_record(guid, runtime).encode()}
+    if runtime is not None:
+        add.update({f"resources/{k}": v for k, v in runtime.files.items()})
+    rewrite_zip(fmu, {so: native.loader.read_bytes()}, add)
 
 

@@ -12,7 +12,7 @@ __all__ = ["rewrite_zip"]
 def rewrite_zip(zip_path: Path, replace: dict[str, bytes], add: dict[str, bytes] | None = None
                  ) -> None:
     """Rewrite ``zip_path`` with the members in ``replace`` changed and those in ``add``
-    appended (shared libraries get mode 755)."""
+    appended (shared libraries and the worker program get mode 755)."""
     tmp = zip_path.with_suffix(".tmp")
     missing = set(replace)
     with zipfile.ZipFile(zip_path) as zin, \
@@ -25,7 +25,8 @@ def rewrite_zip(zip_path: Path, replace: dict[str, bytes], add: dict[str, bytes]
                 zout.writestr(item, zin.read(item.filename), zipfile.ZIP_DEFLATED)
         for name, data in (add or {}).items():
             info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
-            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            executable = name.endswith((".so", "-worker")) or ".so." in name
+            info.external_attr = (0o755 if executable else 0o644) << 16
             zout.writestr(info, data, zipfile.ZIP_DEFLATED)
     if missing:
         tmp.unlink()

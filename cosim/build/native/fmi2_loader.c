@@ -43,20 +43,28 @@
 
 #include "fmi2Functions.h"
 #include "ccn_api.h"
+#include "ccn_embed.h"
+#include "ccn_proxy.h"
 
 /* messages and paths are cut at their buffer sizes on purpose */
 #pragma GCC diagnostic ignored "-Wformat-truncation"
 
-#define MAX_SITE_DIRS 16
+#define MAX_DIRS 16
 #define ERRLEN 4096
 
 typedef struct {
+    char kind[32];                 /* "portable" (embedded runtime) or "" (the build's Python) */
     char version[32];
     char libpython[PATH_MAX];
     char home[PATH_MAX];
     char guid[128];
-    char *site_dirs[MAX_SITE_DIRS];
+    char *site_dirs[MAX_DIRS];     /* site folders: site.addsitedir (host-python kind) or the
+                                      end of sys.path (portable kind) */
     size_t n_site_dirs;
+    char *stdlib_dirs[MAX_DIRS];   /* the embedded standard library (portable kind) */
+    size_t n_stdlib_dirs;
+    char *preload[MAX_DIRS];       /* bundled libraries to load before libpython */
+    size_t n_preload;
 } config;
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api, g_guid */
@@ -83,6 +91,12 @@ static int is_file(const char *p)
 {
     struct stat st;
     return p && *p && stat(p, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+static int exists(const char *p)
+{
+    struct stat st;
+    return p && *p && stat(p, &st) == 0;
 }
 
 /* the folder of this library and its model identifier (file name without ".so") */
@@ -150,29 +164,52 @@ static int uri_to_path(const char *uri, char *out, size_t n)
     return 0;
 }
 
+static void free_list(char **list, size_t *n)
+{
+    for (size_t i = 0; i < *n; i++) free(list[i]);
+    *n = 0;
+}
+
 static void free_config(config *cfg)
 {
-    for (size_t i = 0; i < cfg->n_site_dirs; i++) free(cfg->site_dirs[i]);
-    cfg->n_site_dirs = 0;
+    free_list(cfg->site_dirs, &cfg->n_site_dirs);
+    free_list(cfg->stdlib_dirs, &cfg->n_stdlib_dirs);
+    free_list(cfg->preload, &cfg->n_preload);
 }
 
-static void add_site_dir(config *cfg, const char *d, size_t len)
+/* append d[0:len] to list, relative to base unless absolute (base NULL: as is) */
+static void add_path(char **list, size_t *n, const char *base, const char *d, size_t len)
 {
-    if (len == 0 || cfg->n_site_dirs >= MAX_SITE_DIRS) return;
-    char *s = malloc(len + 1);
+    if (len == 0 || *n >= MAX_DIRS) return;
+    size_t nb = base && d[0] != '/' ? strlen(base) + 1 : 0;
+    char *s = malloc(nb + len + 1);
     if (!s) return;
-    memcpy(s, d, len);
-    s[len] = '\0';
-    cfg->site_dirs[cfg->n_site_dirs++] = s;
+    if (nb) {
+        memcpy(s, base, nb - 1);
+        s[nb - 1] = '/';
+    }
+    memcpy(s + nb, d, len);
+    s[nb + len] = '\0';
+    list[(*n)++] = s;
 }
 
-/* key=value lines; '#' starts a comment line; "site=" may repeat */
-static int read_config(const char *path, config *cfg, char *err, size_t n)
+static void set_path(char *dst, size_t n, const char *base, const char *val)
+{
+    if (val[0] && val[0] != '/' && base)
+        snprintf(dst, n, "%s/%s", base, val);
+    else
+        snprintf(dst, n, "%s", val);
+}
+
+/* key=value lines; '#' starts a comment line; "site=", "stdlib=", "preload=" may repeat;
+ * paths that are not absolute are relative to the resources folder */
+static int read_config(const char *path, const char *resources, config *cfg, char *err,
+                       size_t n)
 {
     FILE *f = fopen(path, "r");
     if (!f) {
         snprintf(err, n, "cannot read %s (%s): the FMU's native FMI layer records there which "
-                 "Python the FMU was built with", path, strerror(errno));
+                 "Python runs the model", path, strerror(errno));
         return -1;
     }
     char line[PATH_MAX + 64];
@@ -185,10 +222,17 @@ static int read_config(const char *path, config *cfg, char *err, size_t n)
         *eq = '\0';
         const char *key = line, *val = eq + 1;
         if (!strcmp(key, "version")) snprintf(cfg->version, sizeof cfg->version, "%s", val);
-        else if (!strcmp(key, "libpython")) snprintf(cfg->libpython, sizeof cfg->libpython, "%s", val);
-        else if (!strcmp(key, "home")) snprintf(cfg->home, sizeof cfg->home, "%s", val);
+        else if (!strcmp(key, "kind")) snprintf(cfg->kind, sizeof cfg->kind, "%s", val);
+        else if (!strcmp(key, "libpython"))
+            set_path(cfg->libpython, sizeof cfg->libpython, resources, val);
+        else if (!strcmp(key, "home")) set_path(cfg->home, sizeof cfg->home, resources, val);
         else if (!strcmp(key, "guid")) snprintf(cfg->guid, sizeof cfg->guid, "%s", val);
-        else if (!strcmp(key, "site")) add_site_dir(cfg, val, strlen(val));
+        else if (!strcmp(key, "site"))
+            add_path(cfg->site_dirs, &cfg->n_site_dirs, resources, val, strlen(val));
+        else if (!strcmp(key, "stdlib"))
+            add_path(cfg->stdlib_dirs, &cfg->n_stdlib_dirs, resources, val, strlen(val));
+        else if (!strcmp(key, "preload"))
+            add_path(cfg->preload, &cfg->n_preload, resources, val, strlen(val));
     }
     fclose(f);
     if (!cfg->version[0]) {
@@ -198,18 +242,40 @@ static int read_config(const char *path, config *cfg, char *err, size_t n)
     return 0;
 }
 
+static int portable(const config *cfg) { return strcmp(cfg->kind, "portable") == 0; }
+
+/* the documented overrides; for a portable FMU, CRANE_COSIM_PYTHON_HOME also replaces the
+ * embedded standard library by that installation's */
 static void apply_environment(config *cfg)
 {
     const char *v;
-    if ((v = getenv("CRANE_COSIM_PYTHON_LIB")) && *v)
+    if ((v = getenv("CRANE_COSIM_PYTHON_LIB")) && *v) {
         snprintf(cfg->libpython, sizeof cfg->libpython, "%s", v);
-    if ((v = getenv("CRANE_COSIM_PYTHON_HOME")) && *v)
+        free_list(cfg->preload, &cfg->n_preload);
+    }
+    if ((v = getenv("CRANE_COSIM_PYTHON_HOME")) && *v) {
         snprintf(cfg->home, sizeof cfg->home, "%s", v);
+        if (portable(cfg)) {
+            char d[PATH_MAX + 64];
+            char compact[16];
+            size_t k = 0;
+            for (const char *c = cfg->version; *c && k + 1 < sizeof compact; c++)
+                if (*c != '.') compact[k++] = *c;
+            compact[k] = '\0';
+            free_list(cfg->stdlib_dirs, &cfg->n_stdlib_dirs);
+            snprintf(d, sizeof d, "%s/lib/python%s.zip", v, compact);
+            add_path(cfg->stdlib_dirs, &cfg->n_stdlib_dirs, NULL, d, strlen(d));
+            snprintf(d, sizeof d, "%s/lib/python%s", v, cfg->version);
+            add_path(cfg->stdlib_dirs, &cfg->n_stdlib_dirs, NULL, d, strlen(d));
+            snprintf(d, sizeof d, "%s/lib/python%s/lib-dynload", v, cfg->version);
+            add_path(cfg->stdlib_dirs, &cfg->n_stdlib_dirs, NULL, d, strlen(d));
+        }
+    }
     if ((v = getenv("CRANE_COSIM_PYTHON_PATH")) && *v) {
-        free_config(cfg);
+        free_list(cfg->site_dirs, &cfg->n_site_dirs);
         while (*v) {
             size_t len = strcspn(v, ":");
-            add_site_dir(cfg, v, len);
+            add_path(cfg->site_dirs, &cfg->n_site_dirs, NULL, v, len);
             v += len;
             if (*v == ':') v++;
         }
@@ -236,15 +302,113 @@ static int python_state(void)
     return initialized ? (initialized() ? 1 : 0) : -1;
 }
 
-/* Load libpython if needed, check its version, load and boot the implementation; the
- * recorded GUID goes to guid. Callable from several threads at once: when this process's
- * Python is not initialized yet (a C host), the whole sequence runs under an flock() of the
- * libpython file, which also serializes the other FMUs' copies of this code (each FMU has
- * its own loader and implementation, and only one of them may initialize Python). */
+static void running_version(char *out, size_t n)
+{
+    const char *(*get_version)(void) =
+        (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    major_minor(get_version ? get_version() : "", out, n);
+}
+
+static int env_flag(const char *name)
+{
+    const char *v = getenv(name);
+    return v && *v && strcmp(v, "0") != 0;
+}
+
+/* a damaged embedded runtime: the first missing piece, named; 0 if complete */
+static int check_runtime(const config *cfg, const char *impl, char *err, size_t n)
+{
+    const char *missing = NULL;
+    if (!is_file(cfg->libpython)) missing = cfg->libpython;
+    for (size_t i = 0; !missing && i < cfg->n_preload; i++)
+        if (!is_file(cfg->preload[i])) missing = cfg->preload[i];
+    for (size_t i = 0; !missing && i < cfg->n_stdlib_dirs; i++)
+        if (!exists(cfg->stdlib_dirs[i])) missing = cfg->stdlib_dirs[i];
+    for (size_t i = 0; !missing && i < cfg->n_site_dirs; i++)
+        if (!exists(cfg->site_dirs[i])) missing = cfg->site_dirs[i];
+    if (!missing && !is_file(impl)) missing = impl;
+    if (!missing) return 0;
+    snprintf(err, n, "the FMU's embedded Python runtime is damaged: %s is missing (%s)",
+             missing, strerror(ENOENT));
+    return -1;
+}
+
+/* load the bundled libraries the runtime's extension modules need, unless the process has
+ * a library of that name already (dlopen by path registers the soname, which later
+ * DT_NEEDED lookups find) */
+static int preload(const config *cfg, char *err, size_t n)
+{
+    for (size_t i = 0; i < cfg->n_preload; i++) {
+        const char *base = strrchr(cfg->preload[i], '/');
+        base = base ? base + 1 : cfg->preload[i];
+        if (dlopen(base, RTLD_NOW | RTLD_NOLOAD)) continue;
+        if (!dlopen(cfg->preload[i], RTLD_NOW | RTLD_LOCAL)) {
+            const char *e = dlerror();
+            snprintf(err, n, "cannot load the FMU's bundled library %s: %s", cfg->preload[i],
+                     e ? e : "unknown error");
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* a Python host of the FMU's version runs the model in its own interpreter: the FMU's site
+ * folders go to the END of sys.path, so the host's packages (its numpy) come first and the
+ * FMU's fill in what the host lacks */
+static int append_site_dirs(const config *cfg, char *err, size_t n)
+{
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    int (*run)(const char *) = (int (*)(const char *))dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+    if (!ensure || !release || !run) {
+        snprintf(err, n, "the process's Python lacks PyRun_SimpleString");
+        return -1;
+    }
+    int rc = 0;
+    for (size_t i = 0; i < cfg->n_site_dirs && rc == 0; i++) {
+        static const char hex[] = "0123456789abcdef";
+        size_t len = strlen(cfg->site_dirs[i]);
+        char *code = malloc(2 * len + 256);
+        if (!code) return -1;
+        int k = sprintf(code, "(lambda s, p: p in s.path or s.path.append(p))("
+                              "__import__('sys'), bytes.fromhex('");
+        for (size_t j = 0; j < len; j++) {
+            unsigned char c = (unsigned char)cfg->site_dirs[i][j];
+            code[k++] = hex[c >> 4];
+            code[k++] = hex[c & 15];
+        }
+        sprintf(code + k, "').decode('utf-8', 'surrogateescape'))\n");
+        int g = ensure();
+        if (run(code) != 0) {
+            snprintf(err, n, "cannot add %s to sys.path", cfg->site_dirs[i]);
+            rc = -1;
+        }
+        release(g);
+        free(code);
+    }
+    return rc;
+}
+
+/* serializes the boot of every FMU's copy of this code in one process (each FMU has its own
+ * loader, and only one may start Python): an flock() of a file that is one per process */
+static int boot_lock(void)
+{
+    if (env_flag("CRANE_COSIM_IN_WORKER")) return -1;       /* one FMU per worker */
+    int fd = open("/proc/self/stat", O_RDONLY | O_CLOEXEC);
+    if (fd >= 0 && flock(fd, LOCK_EX) != 0) {
+        close(fd);
+        fd = -1;
+    }
+    return fd;
+}
+
+/* Load libpython if needed, check its version, load and boot the implementation, or set up
+ * the out-of-process proxy; the recorded GUID goes to guid. Callable from several threads
+ * at once (see boot_lock). */
 static const ccn_api *load_implementation(const char *resources, char *guid, size_t nguid,
                                           char *err, size_t n)
 {
-    char bindir[PATH_MAX], id[256], path[PATH_MAX + 300];
+    char bindir[PATH_MAX], id[256], path[PATH_MAX + 300], impl_path[PATH_MAX + 300];
     config cfg;
     memset(&cfg, 0, sizeof cfg);
     if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
@@ -252,68 +416,109 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
         return NULL;
     }
     snprintf(path, sizeof path, "%s/%s", resources, CCN_CONFIG_FILE);
-    if (read_config(path, &cfg, err, n) != 0)
+    if (read_config(path, resources, &cfg, err, n) != 0)
         return NULL;
     apply_environment(&cfg);
+    snprintf(guid, nguid, "%s", cfg.guid);
     const ccn_api *api = NULL;
     char libpython_used[PATH_MAX] = "";
     int lock = -1;
+    int in_worker = env_flag("CRANE_COSIM_IN_WORKER");
 
-    if (python_state() != 1 && cfg.libpython[0]) {
-        lock = open(cfg.libpython, O_RDONLY | O_CLOEXEC);
-        if (lock >= 0) flock(lock, LOCK_EX);
+    snprintf(impl_path, sizeof impl_path, "%s/%s%s", bindir, id, CCN_IMPL_SUFFIX);
+    if (!is_file(impl_path))                  /* the host copied the loader elsewhere */
+        snprintf(impl_path, sizeof impl_path, "%s/../binaries/linux64/%s%s", resources, id,
+                 CCN_IMPL_SUFFIX);
+
+    /* out of process: asked for, or the process runs another Python */
+    char running[32] = "", why[200] = "";
+    int state = python_state();
+    if (state >= 0) running_version(running, sizeof running);
+    if (!in_worker && env_flag("CRANE_COSIM_OUT_OF_PROCESS"))
+        snprintf(why, sizeof why, "CRANE_COSIM_OUT_OF_PROCESS is set");
+    else if (!in_worker && state >= 0 && strcmp(running, cfg.version) != 0)
+        snprintf(why, sizeof why, "the model needs Python %s and the process runs Python %s",
+                 cfg.version, running[0] ? running : "(unknown)");
+    if (why[0]) {
+        api = ccn_proxy_setup(bindir, id, cfg.guid, why, err, n);
+        free_config(&cfg);
+        return api;
     }
-    if (python_state() == -1) {                              /* no Python in this process */
+
+    if (state != 1) {
+        lock = boot_lock();
+        state = python_state();                /* another FMU may have started it meanwhile */
+    }
+    int start_embedded = 0;
+    if (state == -1) {                                       /* no Python in this process */
         if (!cfg.libpython[0]) {
             snprintf(err, n, "the process has no Python and none is recorded for this FMU "
                      "(built with Python %s, which has no shared libpython): set "
                      "CRANE_COSIM_PYTHON_LIB to a libpython%s.so", cfg.version, cfg.version);
             goto out;
         }
+        if (portable(&cfg)) {
+            if (check_runtime(&cfg, impl_path, err, n) != 0 || preload(&cfg, err, n) != 0)
+                goto out;
+            start_embedded = 1;
+        }
         if (!dlopen(cfg.libpython, RTLD_NOW | RTLD_GLOBAL)) {
             const char *e = dlerror();
             snprintf(err, n, "cannot load the Python library '%s' (%s). This FMU runs its "
-                     "model in Python %s (built with home '%s'); install that Python or set "
-                     "CRANE_COSIM_PYTHON_LIB to its libpython%s.so (and "
-                     "CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)",
+                     "model in Python %s (home '%s'); %s set CRANE_COSIM_PYTHON_LIB to a "
+                     "libpython%s.so (and CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)",
                      cfg.libpython, e ? e : "unknown error", cfg.version, cfg.home,
+                     portable(&cfg) ? "the embedded runtime does not load on this system:"
+                                    : "install that Python or",
                      cfg.version);
             goto out;
         }
         snprintf(libpython_used, sizeof libpython_used, "%s", cfg.libpython);
+        running_version(running, sizeof running);
+    } else if (state == 0 && portable(&cfg)) {
+        start_embedded = 1;                    /* libpython loaded, nobody started it */
     }
-    const char *(*get_version)(void) =
-        (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
-    char running[32];
-    major_minor(get_version ? get_version() : "", running, sizeof running);
     if (strcmp(running, cfg.version) != 0) {
         snprintf(err, n, "this FMU was built for Python %s but the process runs Python %s%s%s",
                  cfg.version, running[0] ? running : "(unknown)",
                  libpython_used[0] ? ", loaded from " : "", libpython_used);
         goto out;
     }
-    snprintf(path, sizeof path, "%s/%s%s", bindir, id, CCN_IMPL_SUFFIX);
-    if (!is_file(path))                       /* the host copied the loader elsewhere */
-        snprintf(path, sizeof path, "%s/../binaries/linux64/%s%s", resources, id,
-                 CCN_IMPL_SUFFIX);
-    void *impl = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    void *impl = dlopen(impl_path, RTLD_NOW | RTLD_LOCAL);
     if (!impl) {
         const char *e = dlerror();
-        snprintf(err, n, "cannot load the FMU's Python layer %s: %s", path,
+        snprintf(err, n, "cannot load the FMU's Python layer %s: %s", impl_path,
                  e ? e : "unknown error");
         goto out;
     }
     const ccn_api *candidate = (const ccn_api *)dlsym(impl, CCN_API_SYMBOL);
     if (!candidate || candidate->api_version != CCN_API_VERSION) {
-        snprintf(err, n, "%s is not this FMU's Python layer (no %s version %d)", path,
+        snprintf(err, n, "%s is not this FMU's Python layer (no %s version %d)", impl_path,
                  CCN_API_SYMBOL, CCN_API_VERSION);
         goto out;
+    }
+    if (start_embedded) {
+        ccn_start_embedded_fn start = (ccn_start_embedded_fn)dlsym(impl, CCN_EMBED_SYMBOL);
+        const char *paths[2 * MAX_DIRS];
+        size_t np = 0;
+        for (size_t i = 0; i < cfg.n_stdlib_dirs; i++) paths[np++] = cfg.stdlib_dirs[i];
+        for (size_t i = 0; i < cfg.n_site_dirs; i++) paths[np++] = cfg.site_dirs[i];
+        ccn_embed_config ec = {cfg.home, paths, np};
+        if (!start) {
+            snprintf(err, n, "%s cannot start the embedded runtime (no %s)", impl_path,
+                     CCN_EMBED_SYMBOL);
+            goto out;
+        }
+        if (start(&ec, err, n) != 0)
+            goto out;
+    } else if (state == 1 && portable(&cfg)) {
+        if (append_site_dirs(&cfg, err, n) != 0)
+            goto out;
     }
     ccn_boot_config boot = {cfg.home, (const char *const *)cfg.site_dirs, cfg.n_site_dirs,
                             libpython_used};
     if (candidate->boot(&boot, err, n) != 0)
         goto out;
-    snprintf(guid, nguid, "%s", cfg.guid);
     api = candidate;
 out:
     if (lock >= 0) {
