@@ -6,6 +6,7 @@
     crane-cosim list [scenarios|parameter-sets|variables]
     crane-cosim plot RESULTS.csv [--out DIR]
     crane-cosim build [--out DIR]
+    crane-cosim fmu-info FMU
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -225,6 +226,14 @@ def _cmd_cache(a) -> int:
     return 0
 
 
+def _cmd_fmu_info(a) -> int:
+    from ..build.runtime import fmu_info
+
+    for k, v in fmu_info(a.fmu).items():
+        print(f"{k + ':':9} {v}")
+    return 0
+
+
 def main(argv=None) -> int:
     from .scenarios import SCENARIOS
 
@@ -264,12 +273,15 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="build")
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true")
+    fi = sub.add_parser("fmu-info", help="what an FMU carries and needs: runtime, Python and "
+                                         "numpy versions, sizes, minimum glibc, mode")
+    fi.add_argument("fmu")
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
     try:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
-                "build": _cmd_build, "cache": _cmd_cache}[a.cmd](a)
+                "build": _cmd_build, "cache": _cmd_cache, "fmu-info": _cmd_fmu_info}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130

@@ -21,6 +21,7 @@ from pathlib import Path
 from .accelerate import COMPILED_MODULES, compile_modules
 from .fmi2_model_description import patch_model_description
 from .native import NativeLayer, install_native
+from .runtime import build_prefixes, shared_library
 from .sources import FMUS, package_dir
 from .zips import rewrite_zip
 
@@ -50,6 +51,9 @@ def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=N
         if warning:
             print(f"warning: {name}.fmu: {warning}", file=sys.stderr)
         bundled += mypyc_runtime               # mypyc's shared runtime, at the resources root
+        for so in stage.rglob("*.so"):         # mypyc's: no build path, no debug info
+            so.write_bytes(shared_library(so.read_bytes(), stage, so.name + ".strip",
+                                          build_prefixes()))
         fmu = Path(FmuBuilder.build_FMU(stage / script, dest=stage / "out",
                                         project_files=bundled, canGetAndSetFMUstate=True,
                                         canSerializeFMUstate=True))

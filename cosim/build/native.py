@@ -17,12 +17,15 @@ from .sources import NATIVE_SOURCE
 from .zips import rewrite_zip
 
 __all__ = ["NativeLayer", "compile_native", "python_record", "install_native",
-           "PYTHON_RECORD", "IMPL_SUFFIX", "WORKER_SUFFIX"]
+           "PYTHON_RECORD", "IMPL_SUFFIX", "EMBED_SUFFIX",
+           "WORKER_SUFFIX"]
 
 #: the record of the build's Python in the FMU (read by native/fmi2_loader.c)
 PYTHON_RECORD = "resources/crane_cosim_python.cfg"
 #: the implementation library beside binaries/linux64/<id>.so (CCN_IMPL_SUFFIX in C)
 IMPL_SUFFIX = "-python.so"
+#: the starter of the embedded runtime beside it (CCN_EMBED_SUFFIX in C)
+EMBED_SUFFIX = "-embed.so"
 #: the out-of-process worker beside it (CCN_WORKER_SUFFIX in C)
 WORKER_SUFFIX = "-worker"
 
@@ -32,6 +35,7 @@ class NativeLayer:
     ``binaries/linux64/<id>.so`` and the implementation as ``<id>-python.so``."""
     loader: Path
     impl: Path
+    embed: Path
     worker: Path
     compiler: str
 
@@ -69,14 +73,20 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     if not (headers / "fmi2Functions.h").is_file():
         return give_up(f"no FMI 2.0 headers in {headers}")
     work.mkdir(parents=True, exist_ok=True)
-    loader, impl, worker = work / "loader.so", work / "impl.so", work / "worker"
-    common = ["-O2", "-Wall", "-Wextra", f"-I{NATIVE_SOURCE}", f"-I{headers}", "-pthread"]
+    loader, impl, embed = work / "loader.so", work / "impl.so", work / "embed.so"
+    worker = work / "worker"
+    # no path of the build machine in the binaries (assert messages name their files)
+    maps = [f"-ffile-prefix-map={NATIVE_SOURCE}=native", f"-ffile-prefix-map={include}=python",
+            f"-ffile-prefix-map={headers}=fmi2"]
+    common = ["-O2", "-Wall", "-Wextra", f"-I{NATIVE_SOURCE}", f"-I{headers}", "-pthread", *maps]
     flags = common + ["-shared", "-fPIC", "-fvisibility=hidden", "-Wl,-Bsymbolic"]
     steps = [
         cmd0 + flags + [str(NATIVE_SOURCE / "fmi2_loader.c"), str(NATIVE_SOURCE / "fmi2_proxy.c"),
                         "-o", str(loader), "-ldl"],
         cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete", str(NATIVE_SOURCE / "fmi2_python.c"),
-                        str(NATIVE_SOURCE / "fmi2_embed.c"), "-o", str(impl)],
+                        "-o", str(impl)],
+        cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete", str(NATIVE_SOURCE / "fmi2_embed.c"),
+                        "-o", str(embed)],
         cmd0 + common + [str(NATIVE_SOURCE / "fmi2_worker.c"), "-o", str(worker), "-ldl"],
     ]
     for cmd in steps:
@@ -88,7 +98,7 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
             return give_up(f"{' '.join(cmd)} failed:\n{r.stderr.strip()}")
         if r.stderr.strip():                   # warnings: show them, the build goes on
             print(r.stderr.strip(), file=sys.stderr)
-    return NativeLayer(loader, impl, worker, cmd0[0])
+    return NativeLayer(loader, impl, embed, worker, cmd0[0])
 
 
 def _libpython() -> str:
@@ -135,6 +145,7 @@ def install_native(fmu: Path, model_identifier: str, guid: str, native: NativeLa
     so = f"binaries/linux64/{model_identifier}.so"
     add = {f"binaries/linux64/{model_identifier}{IMPL_SUFFIX}": native.impl.read_bytes(),
            f"binaries/linux64/{model_identifier}{WORKER_SUFFIX}": native.worker.read_bytes(),
+           f"binaries/linux64/{model_identifier}{EMBED_SUFFIX}": native.embed.read_bytes(),
            PYTHON_RECORD: python_record(guid, runtime).encode()}
     if runtime is not None:
         add.update({f"resources/{k}": v for k, v in runtime.files.items()})

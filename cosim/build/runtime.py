@@ -33,7 +33,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Runtime", "collect_runtime", "RUNTIME_DIR", "glibc_minimum", "STDLIB_EXCLUDED"]
+__all__ = ["Runtime", "collect_runtime", "RUNTIME_DIR", "glibc_minimum", "STDLIB_EXCLUDED",
+           "shared_library", "build_prefixes"]
 
 #: the runtime's folder inside ``resources/``
 RUNTIME_DIR = "python"
@@ -100,6 +101,47 @@ def _erase(data: bytes, paths: list[str]) -> bytes:
             b, k = p.encode(enc), len(head.encode(enc))
             data = data.replace(b, b"\0" * k + b[k:])
     return data
+
+
+def _set_runpath(data: bytes, value: bytes = b"$ORIGIN") -> bytes:
+    """An ELF64 shared library with its DT_RUNPATH / DT_RPATH string overwritten in place by
+    ``value`` (NUL-padded; unchanged if shorter than ``value``): a build prefix there would
+    name the build machine, an emptied one would search the current folder."""
+    import struct
+
+    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:     # ELF64 little endian
+        return data
+    out = bytearray(data)
+    e_shoff, = struct.unpack_from("<Q", data, 0x28)
+    e_shentsize, e_shnum = struct.unpack_from("<HH", data, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize)
+                for i in range(e_shnum)]
+    for sh in sections:
+        if sh[1] != 6:                                                # SHT_DYNAMIC
+            continue
+        strtab = sections[sh[6]]                                      # sh_link: .dynstr
+        for off in range(sh[4], sh[4] + sh[5], 16):
+            tag, val = struct.unpack_from("<qQ", data, off)
+            if tag in (15, 29):                                       # DT_RPATH, DT_RUNPATH
+                at = strtab[4] + val
+                end = data.index(b"\0", at)
+                if end - at >= len(value):
+                    out[at:end] = value + b"\0" * (end - at - len(value))
+    return bytes(out)
+
+
+def shared_library(data: bytes, work: Path, name: str, prefixes: list[str]) -> bytes:
+    """A shared library as the FMU carries it: stripped, its run path ``$ORIGIN``, and the
+    build prefixes erased from its strings."""
+    return _erase(_set_runpath(_strip(data, work, name)), prefixes)
+
+
+def build_prefixes() -> list[str]:
+    """The paths of the build machine that must not appear in an FMU: this Python's
+    installation and environment."""
+    ps = [sys.base_prefix, sys.prefix, sys.exec_prefix, sys.base_exec_prefix]
+    ps += [str(Path(p).resolve()) for p in ps]
+    return sorted(set(ps))
 
 
 def _libpython() -> Path:
@@ -169,7 +211,8 @@ def _numpy_files(work: Path) -> tuple[str, dict[str, bytes], list[Path]]:
         for p in sorted(root.rglob("*")):
             rel = p.relative_to(site)
             if not p.is_file() or set(rel.parts[1:-1]) & NUMPY_EXCLUDED_DIRS \
-                    or p.name == "conftest.py" or p.name.endswith(NUMPY_EXCLUDED_SUFFIXES):
+                    or p.name == "conftest.py" or p.name.endswith(NUMPY_EXCLUDED_SUFFIXES) \
+                    or re.match(r"_(\w+_tests|simd)\.", p.name):
                 continue
             data = p.read_bytes()
             key = f"site-packages/{rel.as_posix()}"
@@ -206,22 +249,21 @@ def collect_runtime(work: Path) -> Runtime:
     if not (stdlib / "os.py").is_file() or not dynload.is_dir():
         raise RuntimeError(f"the build Python's standard library is incomplete "
                            f"(no {stdlib / 'os.py'} or {dynload})")
-    prefixes = [sys.base_prefix, sys.prefix, sys.exec_prefix, sys.base_exec_prefix,
-                str(Path(sys.base_prefix).resolve()), str(Path(sys.prefix).resolve())]
+    prefixes = build_prefixes()
     lib = f"{RUNTIME_DIR}/lib"
     libpython = _libpython()
     rt_files: dict[str, bytes] = {}
     soname = sysconfig.get_config_var("INSTSONAME") or libpython.name
-    rt_files[f"{lib}/{soname}"] = _erase(_strip(libpython.read_bytes(), work, soname),
-                                         prefixes)
+    rt_files[f"{lib}/{soname}"] = shared_library(libpython.read_bytes(), work, soname,
+                                                 prefixes)
     rt_files[f"{lib}/python{sys.version_info.major}{sys.version_info.minor}.zip"] = \
         _stdlib_zip(stdlib)
     scanned = [libpython]
     for p in sorted(dynload.glob("*.so")):
         if DYNLOAD_EXCLUDED.match(p.name):
             continue
-        rt_files[f"{lib}/{tag}/lib-dynload/{p.name}"] = _erase(
-            _strip(p.read_bytes(), work, p.name), prefixes)
+        rt_files[f"{lib}/{tag}/lib-dynload/{p.name}"] = shared_library(
+            p.read_bytes(), work, p.name, prefixes)
         scanned.append(p)
     np_version, np_files, np_libs = _numpy_files(work)
     for k, v in np_files.items():
@@ -236,7 +278,8 @@ def collect_runtime(work: Path) -> Runtime:
                 deps[name] = path
                 todo.append(Path(path))
     for name, path in deps.items():
-        rt_files[f"{lib}/{name}"] = _strip(Path(path).read_bytes(), work, name)
+        rt_files[f"{lib}/{name}"] = shared_library(Path(path).read_bytes(), work, name,
+                                                   prefixes)
     del np_libs
     record = [
         "kind=portable",
@@ -252,3 +295,67 @@ def collect_runtime(work: Path) -> Runtime:
         *[f"preload={lib}/{n}" for n in reversed(list(deps))],
     ]
     return Runtime(ver, np_version, rt_files, record)
+
+
+def fmu_info(path) -> dict[str, str]:
+    """What an FMU needs to run, read from the zip alone (nothing is loaded): its runtime
+    kind, Python and numpy versions, sizes, the oldest glibc its linux64 binaries accept
+    and how it runs in which host. Raises OSError, zipfile.BadZipFile or KeyError (not an
+    FMU) with a message."""
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        if "modelDescription.xml" not in names:
+            raise KeyError(f"{path} is not an FMU (no modelDescription.xml)")
+        md = ET.fromstring(z.read("modelDescription.xml"))
+        cs = md.find("CoSimulation")
+        mid = cs.get("modelIdentifier") if cs is not None else "?"
+        rec: dict[str, list[str]] = {}
+        cfg = "resources/crane_cosim_python.cfg"
+        if cfg in names:
+            for line in z.read(cfg).decode().splitlines():
+                if line and not line.startswith("#") and "=" in line:
+                    k, _, v = line.partition("=")
+                    rec.setdefault(k, []).append(v)
+        elf = [n for n in names if n.startswith(("binaries/linux64/", "resources/"))
+               and (n.endswith((".so", "-worker")) or ".so." in n)]
+        glibc = glibc_minimum(z.read(n) for n in elf)
+        unpacked = sum(i.file_size for i in z.infolist())
+        runtime = sum(i.file_size for i in z.infolist()
+                      if i.filename.startswith(f"resources/{RUNTIME_DIR}/"))
+    one = lambda k, d="": rec.get(k, [d])[0]                       # noqa: E731
+    kind = one("kind", "host-python" if rec else "")
+    if not rec:
+        kind = "stock pythonfmu binary (no native layer)"
+    ver = one("version", "?")
+    if kind == "portable":
+        python = f"{one('python', ver)} (embedded)"
+        numpy = f"{one('numpy', '?')} (embedded; a Python {ver} host's own numpy comes first)"
+        mode = (f"in process in a C host (embedded runtime) and in a Python {ver} host (its "
+                f"interpreter); out of process (a worker running the embedded runtime) in "
+                f"any other Python")
+    elif rec:
+        python = f"{ver} (the host's; in a C host {one('libpython', '?')})"
+        numpy = "the host's (not bundled)"
+        mode = (f"in process in a Python {ver} host and in a C host (loads the recorded "
+                f"libpython); out of process in any other Python (needs the recorded one)")
+    else:
+        python, numpy = "the host's", "the host's (not bundled)"
+        mode = "in process in a Python host only (C hosts need LD_PRELOAD etc.)"
+    here = f"{sys.version_info.major}.{sys.version_info.minor}"
+    return {
+        "file": str(path),
+        "model": f"{md.get('modelName', '?')} (modelIdentifier {mid}, FMI "
+                 f"{md.get('fmiVersion', '?')}, guid {md.get('guid', '?')})",
+        "runtime": kind,
+        "python": python,
+        "numpy": numpy,
+        "size": f"{path.stat().st_size / 1e6:.1f} MB zipped, {unpacked / 1e6:.1f} MB unpacked"
+                + (f" (runtime {runtime / 1e6:.1f} MB)" if runtime else ""),
+        "glibc": f">= {glibc} (linux64)" if glibc else "unknown",
+        "mode": mode,
+        "here": (f"Python {here}: " + ("in process" if ver == here or not rec
+                                        else "out of process")),
+    }

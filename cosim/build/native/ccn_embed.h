@@ -1,7 +1,7 @@
 /* Starting the FMU's embedded Python runtime (see README.md, "Portable FMUs").
  *
- * fmi2_embed.c is compiled into the implementation library (<id>-python.so) beside
- * fmi2_python.c and exports CCN_EMBED_SYMBOL. In a process without Python, once the loader
+ * fmi2_embed.c is compiled into binaries/linux64/<id>-embed.so (against the Python headers,
+ * not linked to libpython) and exports only CCN_EMBED_SYMBOL. In a process without Python, once the loader
  * has made the embedded libpython global, it calls that function: Python starts isolated
  * (PyConfig_InitIsolatedConfig: no environment variables, no user site, no current folder on
  * sys.path, home and module search path set explicitly), and the GIL is released. The
@@ -13,6 +13,7 @@
 #include <stddef.h>
 
 #define CCN_EMBED_SYMBOL "crane_cosim_start_embedded"
+#define CCN_EMBED_SUFFIX "-embed.so"
 
 typedef struct {
     const char *home;                 /* sys.prefix of the runtime (resources/python) */

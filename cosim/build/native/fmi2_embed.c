@@ -1,6 +1,6 @@
 /* crane-cosim native FMI layer: start the FMU's embedded Python runtime, isolated (see
- * ccn_embed.h). Compiled into <modelIdentifier>-python.so beside fmi2_python.c, against the
- * same Python headers, not linked to libpython.
+ * ccn_embed.h). Compiled into binaries/linux64/<modelIdentifier>-embed.so against the
+ * Python headers of the build, not linked to libpython.
  *
  * The configuration ignores the process's environment (PYTHONPATH, PYTHONHOME, PYTHONSTARTUP
  * ...), imports no site module, adds neither the user site nor the current folder to

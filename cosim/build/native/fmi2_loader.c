@@ -65,6 +65,7 @@ typedef struct {
     size_t n_stdlib_dirs;
     char *preload[MAX_DIRS];       /* bundled libraries to load before libpython */
     size_t n_preload;
+    int lib_env, home_env, path_env;   /* set by CRANE_COSIM_PYTHON_LIB, _HOME, _PATH */
 } config;
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api, g_guid */
@@ -252,9 +253,11 @@ static void apply_environment(config *cfg)
     if ((v = getenv("CRANE_COSIM_PYTHON_LIB")) && *v) {
         snprintf(cfg->libpython, sizeof cfg->libpython, "%s", v);
         free_list(cfg->preload, &cfg->n_preload);
+        cfg->lib_env = 1;
     }
     if ((v = getenv("CRANE_COSIM_PYTHON_HOME")) && *v) {
         snprintf(cfg->home, sizeof cfg->home, "%s", v);
+        cfg->home_env = 1;
         if (portable(cfg)) {
             char d[PATH_MAX + 64];
             char compact[16];
@@ -273,6 +276,7 @@ static void apply_environment(config *cfg)
     }
     if ((v = getenv("CRANE_COSIM_PYTHON_PATH")) && *v) {
         free_list(cfg->site_dirs, &cfg->n_site_dirs);
+        cfg->path_env = 1;
         while (*v) {
             size_t len = strcspn(v, ":");
             add_path(cfg->site_dirs, &cfg->n_site_dirs, NULL, v, len);
@@ -315,18 +319,32 @@ static int env_flag(const char *name)
     return v && *v && strcmp(v, "0") != 0;
 }
 
-/* a damaged embedded runtime: the first missing piece, named; 0 if complete */
-static int check_runtime(const config *cfg, const char *impl, char *err, size_t n)
+/* a damaged embedded runtime: the first missing piece, named; 0 if complete. What the
+ * CRANE_COSIM_PYTHON_* variables name is checked by its own use (a libpython by dlopen, a
+ * home for its standard library; a site folder may be missing, as on any sys.path). */
+static int check_runtime(const config *cfg, const char *impl, const char *embed, char *err,
+                         size_t n)
 {
     const char *missing = NULL;
-    if (!is_file(cfg->libpython)) missing = cfg->libpython;
+    if (cfg->home_env) {
+        char probe[PATH_MAX + 64];
+        snprintf(probe, sizeof probe, "%s/lib/python%s/os.py", cfg->home, cfg->version);
+        if (!is_file(probe) && !(cfg->n_stdlib_dirs && is_file(cfg->stdlib_dirs[0]))) {
+            snprintf(err, n, "the Python home '%s' has no standard library (no %s): set "
+                     "CRANE_COSIM_PYTHON_HOME to the prefix of a Python %s installation",
+                     cfg->home, probe, cfg->version);
+            return -1;
+        }
+    }
+    if (!cfg->lib_env && !is_file(cfg->libpython)) missing = cfg->libpython;
     for (size_t i = 0; !missing && i < cfg->n_preload; i++)
         if (!is_file(cfg->preload[i])) missing = cfg->preload[i];
-    for (size_t i = 0; !missing && i < cfg->n_stdlib_dirs; i++)
+    for (size_t i = 0; !missing && !cfg->home_env && i < cfg->n_stdlib_dirs; i++)
         if (!exists(cfg->stdlib_dirs[i])) missing = cfg->stdlib_dirs[i];
-    for (size_t i = 0; !missing && i < cfg->n_site_dirs; i++)
+    for (size_t i = 0; !missing && !cfg->path_env && i < cfg->n_site_dirs; i++)
         if (!exists(cfg->site_dirs[i])) missing = cfg->site_dirs[i];
     if (!missing && !is_file(impl)) missing = impl;
+    if (!missing && !is_file(embed)) missing = embed;
     if (!missing) return 0;
     snprintf(err, n, "the FMU's embedded Python runtime is damaged: %s is missing (%s)",
              missing, strerror(ENOENT));
@@ -408,7 +426,8 @@ static int boot_lock(void)
 static const ccn_api *load_implementation(const char *resources, char *guid, size_t nguid,
                                           char *err, size_t n)
 {
-    char bindir[PATH_MAX], id[256], path[PATH_MAX + 300], impl_path[PATH_MAX + 300];
+    char bindir[PATH_MAX], id[256], path[PATH_MAX + 300], impl_path[PATH_MAX + 300],
+        embed_path[PATH_MAX + 300];
     config cfg;
     memset(&cfg, 0, sizeof cfg);
     if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
@@ -429,6 +448,8 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
     if (!is_file(impl_path))                  /* the host copied the loader elsewhere */
         snprintf(impl_path, sizeof impl_path, "%s/../binaries/linux64/%s%s", resources, id,
                  CCN_IMPL_SUFFIX);
+    snprintf(embed_path, sizeof embed_path, "%.*s%s", (int)(strlen(impl_path) -
+             strlen(CCN_IMPL_SUFFIX)), impl_path, CCN_EMBED_SUFFIX);
 
     /* out of process: asked for, or the process runs another Python */
     char running[32] = "", why[200] = "";
@@ -458,19 +479,25 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
             goto out;
         }
         if (portable(&cfg)) {
-            if (check_runtime(&cfg, impl_path, err, n) != 0 || preload(&cfg, err, n) != 0)
+            if (check_runtime(&cfg, impl_path, embed_path, err, n) != 0 ||
+                preload(&cfg, err, n) != 0)
                 goto out;
             start_embedded = 1;
         }
         if (!dlopen(cfg.libpython, RTLD_NOW | RTLD_GLOBAL)) {
             const char *e = dlerror();
-            snprintf(err, n, "cannot load the Python library '%s' (%s). This FMU runs its "
-                     "model in Python %s (home '%s'); %s set CRANE_COSIM_PYTHON_LIB to a "
-                     "libpython%s.so (and CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)",
-                     cfg.libpython, e ? e : "unknown error", cfg.version, cfg.home,
-                     portable(&cfg) ? "the embedded runtime does not load on this system:"
-                                    : "install that Python or",
-                     cfg.version);
+            if (portable(&cfg) && !cfg.lib_env)
+                snprintf(err, n, "cannot load the FMU's embedded Python library '%s' (%s): "
+                         "the system may be too old for it (crane-cosim fmu-info prints the "
+                         "glibc it needs); CRANE_COSIM_PYTHON_LIB can name another "
+                         "libpython%s.so", cfg.libpython, e ? e : "unknown error",
+                         cfg.version);
+            else
+                snprintf(err, n, "cannot load the Python library '%s' (%s). This FMU runs "
+                         "its model in Python %s (home '%s'); install that Python or set "
+                         "CRANE_COSIM_PYTHON_LIB to its libpython%s.so (and "
+                         "CRANE_COSIM_PYTHON_HOME, CRANE_COSIM_PYTHON_PATH)", cfg.libpython,
+                         e ? e : "unknown error", cfg.version, cfg.home, cfg.version);
             goto out;
         }
         snprintf(libpython_used, sizeof libpython_used, "%s", cfg.libpython);
@@ -498,14 +525,21 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
         goto out;
     }
     if (start_embedded) {
-        ccn_start_embedded_fn start = (ccn_start_embedded_fn)dlsym(impl, CCN_EMBED_SYMBOL);
+        void *embed = dlopen(embed_path, RTLD_NOW | RTLD_LOCAL);
+        if (!embed) {
+            const char *e = dlerror();
+            snprintf(err, n, "cannot load the FMU's runtime starter %s: %s", embed_path,
+                     e ? e : "unknown error");
+            goto out;
+        }
+        ccn_start_embedded_fn start = (ccn_start_embedded_fn)dlsym(embed, CCN_EMBED_SYMBOL);
         const char *paths[2 * MAX_DIRS];
         size_t np = 0;
         for (size_t i = 0; i < cfg.n_stdlib_dirs; i++) paths[np++] = cfg.stdlib_dirs[i];
         for (size_t i = 0; i < cfg.n_site_dirs; i++) paths[np++] = cfg.site_dirs[i];
         ccn_embed_config ec = {cfg.home, paths, np};
         if (!start) {
-            snprintf(err, n, "%s cannot start the embedded runtime (no %s)", impl_path,
+            snprintf(err, n, "%s cannot start the embedded runtime (no %s)", embed_path,
                      CCN_EMBED_SYMBOL);
             goto out;
         }
