@@ -89,10 +89,15 @@ def test_fmus_carry_the_native_layer_and_the_python_record(fmus, unzipped, name)
         rec = read_record(z.read(RECORD).decode())
     md = unzipped[name][1]
     assert rec["version"] == [f"{sys.version_info.major}.{sys.version_info.minor}"]
-    assert rec["home"] == [sys.base_prefix]
     assert rec["guid"] == [md.guid]
-    assert sysconfig.get_paths()["purelib"] in rec["site"]
-    assert Path(rec["libpython"][0]).is_file()
+    if rec.get("kind") == ["portable"]:      # issue 10: the embedded runtime, relative paths
+        for key in ("home", "libpython", "site"):
+            assert rec[key] and not any(v.startswith("/") for v in rec[key]), rec
+        assert (unzipped[name][0] / "resources" / rec["libpython"][0]).is_file()
+    else:                                    # --host-python: the build's own Python
+        assert rec["home"] == [sys.base_prefix]
+        assert sysconfig.get_paths()["purelib"] in rec["site"]
+        assert Path(rec["libpython"][0]).is_file()
     assert md.coSimulation.canInterpolateInputs in (False, None)
 
 
