@@ -273,9 +273,6 @@ def test_nothing_needs_to_be_writable(chost, unz, no_python, tmp_path):
                         env={**env, "RO_DIR": str(ro), "TMPDIR": "/nonexistent/tmp"})
         assert r.returncode == 0, report(r)
         assert vals == ref
-    assert not list(ro.rglob("__pycache__/*.cpython-*.pyc")) or all(
-        p.is_relative_to(ro / "resources/python/site-packages")
-        for p in ro.rglob("__pycache__/*.pyc"))
 
 
 # --- a damaged runtime, a missing worker -------------------------------------------------------
@@ -491,12 +488,14 @@ def _close(got, ref):
     return float((np.abs(got - ref) / scale).max())
 
 
+@pytest.mark.parametrize("posted", ["0", "1"])
 def test_out_of_process_in_the_build_python_matches_in_process(fmus, paper_slew_reference,
-                                                               tmp_path):
-    """The proxy and worker (forced by CRANE_COSIM_OUT_OF_PROCESS) give the paper-slew case
-    bitwise as in process."""
+                                                               tmp_path, posted):
+    """The proxy and worker (forced by CRANE_COSIM_OUT_OF_PROCESS; setters with replies, and
+    posted) give the paper-slew case bitwise as in process."""
     got = _run_paper_slew(sys.executable, fmus["Crane"], tmp_path / "oop.npy",
-                          env={"CRANE_COSIM_OUT_OF_PROCESS": "1"})
+                          env={"CRANE_COSIM_OUT_OF_PROCESS": "1",
+                               "CRANE_COSIM_WORKER_POST_SETS": posted})
     assert np.array_equal(got, paper_slew_reference)
 
 

@@ -16,8 +16,8 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include <string.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define CCNW_MAGIC_ARG "crane-cosim-worker-1"   /* argv[1] of the worker: the protocol */
 
@@ -32,6 +32,9 @@ enum {
     CCNW_GET_INTEGER_STATUS, CCNW_GET_BOOLEAN_STATUS, CCNW_GET_STRING_STATUS,
     CCNW_LOG = 100, CCNW_REPLY = 101
 };
+/* or-ed into a setter's op: posted, no reply; its status joins the next reply's (the worst
+ * of both), its messages arrive before that reply (CRANE_COSIM_WORKER_POST_SETS=1) */
+#define CCNW_POSTED 0x10000u
 
 typedef struct { uint32_t op, len; } ccnw_header;
 

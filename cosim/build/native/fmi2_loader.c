@@ -3,26 +3,34 @@
  *
  * It has no Python symbols, so any C host can dlopen() it. It exports every function of the
  * FMI 2.0 Co-Simulation API (and the common ones). fmi2GetTypesPlatform and fmi2GetVersion
- * are answered here; on the first fmi2Instantiate it
+ * are answered here; on the first fmi2Instantiate it reads resources/crane_cosim_python.cfg
+ * (the record of the Python that runs the model: for a portable FMU the embedded runtime in
+ * resources/python, by relative paths; for a --host-python FMU the build's Python; the
+ * environment variables below override it) and decides where the model runs:
  *
- *   1. reads resources/crane_cosim_python.cfg (written by cosim/build.py: the Python version
- *      the FMU was built with, its libpython, its home and the build environment's
- *      site-packages; the environment variables below override it);
- *   2. if the process has no Python (dlsym(RTLD_DEFAULT, "Py_IsInitialized") fails: a C
- *      host), dlopen()s that libpython with RTLD_NOW | RTLD_GLOBAL, so that the
- *      implementation and Python's extension modules (numpy, scipy) find its symbols;
- *      libpython is never a DT_NEEDED of either library;
- *   3. checks that the process's Python has the major.minor version the FMU was built for;
- *   4. dlopen()s binaries/linux64/<modelIdentifier>-python.so (RTLD_LOCAL; compiled against
- *      that Python's headers, not linked to libpython) and calls its boot();
+ *   - the process runs another Python than the record's, or CRANE_COSIM_OUT_OF_PROCESS=1:
+ *     out of process, through the proxy (fmi2_proxy.c, compiled into this library; one
+ *     worker process per instance, see README.md "Out of process");
+ *   - no Python in the process (dlsym(RTLD_DEFAULT, "Py_IsInitialized") fails: a C host):
+ *     check the embedded runtime, preload its bundled libraries, dlopen() its libpython
+ *     with RTLD_NOW | RTLD_GLOBAL (so that the implementation and Python's extension modules
+ *     find its symbols; libpython is never a DT_NEEDED), start it isolated through
+ *     <id>-embed.so (fmi2_embed.c); a --host-python FMU loads the recorded libpython and
+ *     the implementation initializes it as before;
+ *   - a Python of the record's major.minor (a Python host): use it; a portable FMU appends
+ *     its site-packages to the end of sys.path (the host's numpy first);
  *
- * and then forwards every call to it. Nothing is ever unloaded: the implementation and
- * Python stay for the life of the process, and Python is never finalized.
+ * then dlopen()s binaries/linux64/<modelIdentifier>-python.so (RTLD_LOCAL; compiled against
+ * that Python's headers, not linked to libpython), calls its boot() and forwards every call
+ * to it. Nothing is ever unloaded: the implementation and Python stay for the life of the
+ * process, and Python is never finalized.
  *
  * Environment variables (override the recorded values):
  *   CRANE_COSIM_PYTHON_LIB    path of the libpython to load in a C host
  *   CRANE_COSIM_PYTHON_HOME   Python home (the base installation's sys.prefix)
  *   CRANE_COSIM_PYTHON_PATH   ':'-separated site directories (replace the recorded ones)
+ *   CRANE_COSIM_OUT_OF_PROCESS=1   run the model out of process in any host
+ *   CRANE_COSIM_WORKER_TIMEOUT     seconds a worker may take to answer (default 60)
  *
  * Failures to find or load Python are logged through the host's logger at fmi2Error and
  * fmi2Instantiate returns NULL.

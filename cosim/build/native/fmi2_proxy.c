@@ -55,6 +55,7 @@ typedef struct {
     char *name;
     fmi2CallbackFunctions cb;
     double timeout;
+    int post_sets;            /* CRANE_COSIM_WORKER_POST_SETS: setters without a reply */
     ccnw_buf out;             /* the request */
     unsigned char *in;        /* received bytes: [in_at, in_end) not consumed yet */
     size_t in_at, in_end, in_cap;
@@ -327,6 +328,22 @@ static fmi2Status rpc(proxy *p, size_t at, const char *fn)
     }
 }
 
+/* a setter without waiting for its reply (p->post_sets): sent, fmi2OK; the worker folds its
+ * status into the next reply */
+static fmi2Status post(proxy *p, size_t at, const char *fn)
+{
+    if (p->dead) return rpc(p, at, fn);
+    ccnw_end(&p->out, at);
+    if (p->out.oom) {
+        say(p, fmi2Error, "%s: out of memory", fn);
+        return fmi2Error;
+    }
+    ((ccnw_header *)(p->out.p + at))->op |= CCNW_POSTED;
+    int timed_out = 0;
+    if (send_all(p, p->out.p, p->out.n, &timed_out) != 0) return lost(p, fn, timed_out);
+    return fmi2OK;
+}
+
 /* ---- the table ---------------------------------------------------------------------- */
 
 static proxy *as_proxy(fmi2Component c)
@@ -401,6 +418,8 @@ static fmi2Component instantiate(fmi2String instanceName, fmi2Type fmuType,
     p->name = strdup(instanceName ? instanceName : "");
     if (functions) p->cb = *functions;
     p->timeout = timeout_s();
+    const char *post = getenv("CRANE_COSIM_WORKER_POST_SETS");
+    p->post_sets = post && *post && strcmp(post, "0") != 0;
     if (!p->name) { free(p); return NULL; }
 
     int sv[2];
@@ -591,7 +610,7 @@ static fmi2Status set_values(fmi2Component c, uint32_t op, const fmi2ValueRefere
     ccnw_u32(&p->out, (uint32_t)n);
     ccnw_put(&p->out, vr, n * sizeof *vr);
     ccnw_put(&p->out, v, n * w);
-    return CALL(fn);
+    return p->post_sets ? post(p, at_, fn) : CALL(fn);
 }
 
 static fmi2Status setReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,

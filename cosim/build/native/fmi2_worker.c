@@ -32,6 +32,8 @@
 static int g_fd = -1;
 static ccnw_buf g_out;            /* the reply being built */
 static ccnw_buf g_log;            /* a log frame */
+static fmi2Status g_posted = fmi2OK;   /* worst status of the posted setters since the last
+                                          reply */
 
 static void die(int code)
 {
@@ -59,15 +61,33 @@ static void flush(ccnw_buf *b)
     b->n = 0;
 }
 
-static void recv_all(void *p, size_t n)
+/* received bytes: [g_in_at, g_in_end) not consumed yet; one recv() usually brings a
+ * whole request */
+static unsigned char *g_in;
+static size_t g_in_at, g_in_end, g_in_cap;
+
+/* make k bytes available at g_in + g_in_at; end of file ends the worker */
+static void need(size_t k)
 {
-    unsigned char *c = p;
-    while (n) {
-        ssize_t k = recv(g_fd, c, n, 0);
-        if (k < 0 && errno == EINTR) continue;
-        if (k <= 0) die(0);                     /* EOF: the host closed the socket or died */
-        c += k;
-        n -= (size_t)k;
+    if (g_in_end - g_in_at >= k) return;
+    if (g_in_at) {
+        memmove(g_in, g_in + g_in_at, g_in_end - g_in_at);
+        g_in_end -= g_in_at;
+        g_in_at = 0;
+    }
+    if (k > g_in_cap) {
+        size_t cap = g_in_cap ? g_in_cap : 65536;
+        while (cap < k) cap *= 2;
+        unsigned char *q = realloc(g_in, cap);
+        if (!q) die(3);
+        g_in = q;
+        g_in_cap = cap;
+    }
+    while (g_in_end < k) {
+        ssize_t r = recv(g_fd, g_in + g_in_end, g_in_cap - g_in_end, 0);
+        if (r < 0 && errno == EINTR) continue;
+        if (r <= 0) die(0);                     /* EOF: the host closed the socket or died */
+        g_in_end += (size_t)r;
     }
 }
 
@@ -163,15 +183,17 @@ int main(int argc, char **argv)
 
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c = NULL;
-    ccnw_buf req = {0};
     for (;;) {
         ccnw_header h;
-        recv_all(&h, sizeof h);
-        req.n = 0;
-        void *dst = ccnw_room(&req, h.len);
-        if (h.len && !dst) die(3);
-        recv_all(req.p, h.len);
-        ccnw_rd r = {req.p, h.len, 0, 0};
+        need(sizeof h);
+        memcpy(&h, g_in + g_in_at, sizeof h);
+        g_in_at += sizeof h;
+        need(h.len);
+        ccnw_rd r = {g_in + g_in_at, h.len, 0, 0};  /* valid until the next need() */
+        g_in_at += h.len;
+        int posted = (h.op & CCNW_POSTED) != 0;
+        h.op &= ~CCNW_POSTED;
+        g_out.n = 0;
         size_t at = ccnw_begin(&g_out, CCNW_REPLY);
         size_t status_at = g_out.n;
         ccnw_i32(&g_out, fmi2Error);
@@ -386,6 +408,12 @@ int main(int argc, char **argv)
                    (unsigned)h.op);
         }
         /* the log frames went out as they came; the reply follows them */
+        if (posted) {                          /* a posted setter: no reply of its own */
+            if (st > g_posted) g_posted = st;
+            continue;
+        }
+        if (g_posted > st) st = g_posted;
+        g_posted = fmi2OK;
         REPLY_STATUS(st);
         ccnw_end(&g_out, at);
         flush(&g_out);
