@@ -95,14 +95,15 @@ def outputs_of(md):
     return [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
 
 
-def c_run(chost, u, name, env=None, n=STEPS, prefix=(), timeout=120):
+def c_run(chost, u, name, env=None, n=STEPS, prefix=(), timeout=120, cwd="/"):
     """The C host on one FMU (run through ``prefix``, e.g. the mount namespace), its
     environment PATH and ``env`` only: (process, {output: value})."""
-    r, _, vals = _wrapped(chost, u, name, list(prefix), {**C_ENV, **(env or {})}, n, timeout)
+    r, _, vals = _wrapped(chost, u, name, list(prefix), {**C_ENV, **(env or {})}, n, timeout,
+                          cwd)
     return r, vals
 
 
-def _wrapped(chost, u, name, prefix, env, n, timeout):
+def _wrapped(chost, u, name, prefix, env, n, timeout, cwd="/"):
     params, inputs = CASES[name]
     vr = {v.name: v.valueReference for v in u.md.modelVariables}
     outs = outputs_of(u.md)
@@ -114,7 +115,7 @@ def _wrapped(chost, u, name, prefix, env, n, timeout):
     for k in outs:
         args += ["o", str(vr[k])]
     r = subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout,
-                       cwd="/")
+                       cwd=cwd)
     name_of = {str(vr[k]): k for k in outs}
     vals = {}
     for line in r.stdout.splitlines():
@@ -271,6 +272,25 @@ def test_nothing_needs_to_be_writable(chost, unz, no_python, tmp_path):
     for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
         r, vals = c_run(chost, ro_u, "Wind", n=50, prefix=no_python.prefix,
                         env={**env, "RO_DIR": str(ro), "TMPDIR": "/nonexistent/tmp"})
+        assert r.returncode == 0, report(r)
+        assert vals == ref
+
+
+def test_the_embedded_start_ignores_python_variables_and_the_current_folder(chost, unz,
+                                                                           tmp_path):
+    """Isolated: PYTHONHOME naming nothing, PYTHONPATH and the current folder holding a numpy
+    that raises on import, PYTHONSTARTUP, PYTHONNOUSERSITE unset: the C host runs as
+    without them (bitwise), in process and out of process."""
+    trap = tmp_path / "trap"
+    (trap / "numpy").mkdir(parents=True)
+    (trap / "numpy" / "__init__.py").write_text("raise ImportError('the trap numpy')\n")
+    (trap / "startup.py").write_text("raise SystemExit('PYTHONSTARTUP ran')\n")
+    _, ref = c_run(chost, unz["Crane"], "Crane", n=100)
+    bad = {"PYTHONHOME": "/nonexistent", "PYTHONPATH": str(trap),
+           "PYTHONSTARTUP": str(trap / "startup.py"), "PYTHONSAFEPATH": "",
+           "PYTHONWARNINGS": "error"}
+    for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
+        r, vals = c_run(chost, unz["Crane"], "Crane", n=100, env={**bad, **env}, cwd=trap)
         assert r.returncode == 0, report(r)
         assert vals == ref
 

@@ -9,7 +9,8 @@
  * call's results). Requests carry the call's arguments in the order of the FMI signature;
  * arrays are preceded by their uint32 length, strings are NUL-terminated with a uint32 length
  * before them (0xffffffff for NULL). FMU states live in the worker; the proxy holds their
- * uint64 handles.
+ * uint64 handles. Arrays are used in place inside the received buffer, possibly unaligned:
+ * fine on x86-64, the only platform of the linux64 binaries.
  */
 #ifndef CCN_WIRE_H
 #define CCN_WIRE_H
