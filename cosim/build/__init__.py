@@ -9,7 +9,8 @@ the same job. One module per step:
 * :mod:`.fmus` -- stage, build with pythonfmu, complete, install the native layer, check;
 * :mod:`.fmi2_model_description` -- the FMI 2.0 modelDescription.xml completed from the
   variable table (units, initial unknowns, default experiment, capability flags);
-* :mod:`.native` -- compile the native FMI layer (``native/``) and record the build's Python;
+* :mod:`.native` -- compile the native FMI layer (``native/``) and write the Python record;
+* :mod:`.runtime` -- collect the embedded Python runtime of a portable FMU (and ``fmu_info``);
 * :mod:`.ssp` -- pack and check the SSP;
 * :mod:`.cache` -- the user cache the master builds into on first use (locked, keyed by
   version and inputs).
