@@ -92,6 +92,12 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     for cmd in steps:
         try:
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+            if r.returncode != 0 and "file-prefix-map" in r.stderr:   # an older compiler
+                maps_off = [a for a in cmd if a not in maps]
+                r = subprocess.run(maps_off, capture_output=True, text=True, timeout=300)
+                if r.returncode == 0:
+                    print(f"warning: {cmd0[0]} has no -ffile-prefix-map: the native layer "
+                          "names its build folders", file=sys.stderr)
         except OSError as e:
             return give_up(f"{cmd0[0]} could not run: {e}")
         if r.returncode != 0:
