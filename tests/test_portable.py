@@ -603,6 +603,36 @@ def test_state_refusals_and_logging_out_of_process(fmus, version):
     assert out["wind"] > 0
 
 
+_TURNS = textwrap.dedent("""
+    import glob, json, os, sys
+    sys.path.insert(0, sys.argv[1])
+    from fmu_host import Slave
+    vals = []
+    for i in range(6):      # fmpy dlclose()s the FMU's library after every fmi2FreeInstance
+        s = Slave(sys.argv[2], name=f"turn{i}").init()
+        for k in range(20):
+            s.set({"slew.rate.cmd": 0.02})
+            s.fmu.doStep(currentCommunicationPoint=k * 0.01, communicationStepSize=0.01)
+        vals.append(s.out())
+        s.close()
+    left = [x for f in glob.glob(f"/proc/{os.getpid()}/task/*/children")
+            for x in open(f).read().split()]
+    print(json.dumps({"same": all(v == vals[0] for v in vals), "left": left}))
+""")
+
+
+def test_instances_in_turn_with_the_library_unloaded_between_them(fmus):
+    """fmpy unloads the FMU's library after each fmi2FreeInstance and loads it again for the
+    next instance: out of process, six instances in turn give the same outputs and leave
+    no worker (the loader stays mapped once its spawner thread exists)."""
+    py, env = _host_python()
+    r = subprocess.run([py, "-c", _TURNS, str(TESTS), str(fmus["Crane"])],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, report(r)
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out == {"same": True, "left": []}
+
+
 # --- the worker never outlives its instance -------------------------------------------------
 
 _HOST = textwrap.dedent("""

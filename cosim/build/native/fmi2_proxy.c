@@ -5,7 +5,8 @@
  * of a socketpair, and every FMI call becomes one request and one reply on it (ccn_wire.h);
  * the worker's log messages arrive before the reply and go to the host's logger with their
  * statuses. The worker never outlives its instance:
- *   - it is forked by a thread of this library that lives as long as the process, with
+ *   - it is forked by a thread of this library that lives as long as the process (so the
+ *     library is made RTLD_NODELETE then), with
  *     PR_SET_PDEATHSIG = SIGKILL (a host thread that exits would otherwise count as the
  *     parent that died), so the host's death kills it;
  *   - end of file on the socket (the host closed it or died) ends it at once;
@@ -16,6 +17,7 @@
  * exit status or signal, and every later call fmi2Error; free still works.
  */
 #define _GNU_SOURCE
+#include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
@@ -157,6 +159,16 @@ static pid_t spawn(const char *exe, char *const argv[], int child_fd)
     pthread_mutex_lock(&sp_call);
     pthread_mutex_lock(&sp_lock);
     if (!sp_started) {
+        /* the thread runs this library's code for the life of the process: the library must
+         * never be unmapped (hosts such as fmpy dlclose() it after fmi2FreeInstance) */
+        Dl_info self;
+        if (!dladdr((void *)&spawner, &self) || !self.dli_fname ||
+            !dlopen(self.dli_fname, RTLD_LAZY | RTLD_NOLOAD | RTLD_NODELETE)) {
+            pthread_mutex_unlock(&sp_lock);
+            pthread_mutex_unlock(&sp_call);
+            errno = ELIBACC;
+            return -1;
+        }
         pthread_t t;
         pthread_attr_t a;
         pthread_attr_init(&a);
