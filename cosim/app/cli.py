@@ -12,6 +12,7 @@
     crane-cosim controller [--bench HOST:PORT] [--anti-sway] ...
     crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
     crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
+    crane-cosim fmu-info FMU
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -402,6 +403,14 @@ def _cmd_envelope(a) -> int:
     return 0
 
 
+def _cmd_fmu_info(a) -> int:
+    from ..build.runtime import fmu_info
+
+    for k, v in fmu_info(a.fmu).items():
+        print(f"{k + ':':9} {v}")
+    return 0
+
+
 def main(argv=None) -> int:
     from .scenarios import SCENARIOS
 
@@ -471,6 +480,9 @@ def main(argv=None) -> int:
 
     add_arguments(sub.add_parser(
         "envelope", help="operability envelope: highest allowable mean wind per payload"))
+    fi = sub.add_parser("fmu-info", help="what an FMU carries and needs: runtime, Python and "
+                                         "numpy versions, sizes, minimum glibc, mode")
+    fi.add_argument("fmu")
     a = ap.parse_args(argv)
     if a.cmd is None:
         a = ap.parse_args(["run", *(argv or [])])
@@ -478,7 +490,7 @@ def main(argv=None) -> int:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
                 "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
                 "controller": _cmd_controller, "sweep": _cmd_sweep,
-                "envelope": _cmd_envelope}[a.cmd](a)
+                "envelope": _cmd_envelope, "fmu-info": _cmd_fmu_info}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130
