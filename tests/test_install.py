@@ -78,9 +78,22 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     assert sum("building the FMUs" in err for _, err in outs) == 1    # one build, locked
     builds = [d for d in (tmp_path / "cache").iterdir() if d.is_dir()]
     assert len(builds) == 1 and (builds[0] / "CraneWind.ssp").is_file()
-    csvs = sorted(p.name for p in (cwd / "results").glob("*.csv"))
-    assert len(csvs) == 2 and "paper-slew-50t.csv" in csvs     # the second got its own name
+    assert (cwd / "results" / "paper-slew-50t.csv").is_file()
     assert (cwd / "results" / "paper-slew-50t.png").is_file()
+    # a run while another one writes the same result name gets a name of its own
+    from cosim.engine.observers import CsvRecorder
+
+    before = (cwd / "results" / "paper-slew-50t.csv").read_bytes()
+    other = CsvRecorder(cwd / "results" / "paper-slew-50t.csv")     # holds the name
+    try:
+        r = subprocess.run([str(exe), "run", "--stop", "2", "--no-progress", "--no-plots"],
+                           cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        other.finish()                                   # recorded nothing: replaces nothing
+    assert r.returncode == 0, r.stderr
+    (mine,) = [p for p in (cwd / "results").glob("paper-slew-50t-*.csv")]
+    assert f"results: results/{mine.name}" in r.stdout
+    assert (cwd / "results" / "paper-slew-50t.csv").read_bytes() == before
     # the installed copy ran, not the checkout
     r = subprocess.run([str(venv / "bin" / "python"), "-c",
                         "import cosim, crane_fmu; print(cosim.__file__, crane_fmu.__file__)"],

@@ -392,14 +392,15 @@ def _probe(python_args, u, name, n=200):
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
 def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(chost, unz, name):
     """A Python host of the build's version runs the model in its own interpreter. With a
-    numpy of its own (this venv) the model uses that one; without (the base interpreter with
-    -I -S: no site-packages at all) it uses the FMU's embedded copy, appended at the end of
-    sys.path. Same outputs, bitwise, as the C host (embedded runtime)."""
+    numpy of its own (this venv) the model uses that one and nothing of the FMU's but its
+    resources folder enters sys.path; without (the base interpreter with -I -S: no
+    site-packages at all) it uses the FMU's embedded copy, appended at the end of sys.path.
+    Same outputs, bitwise, as the C host (embedded runtime)."""
     u = unz[name]
     _, ref = c_run(chost, u, name, n=200)
     site = str(u.dir / "resources" / "python" / "site-packages")
     own = _probe([sys.executable, "-I"], u, name)
-    assert own["errors"] == [] and own["last"] == site
+    assert own["errors"] == [] and own["last"] != site     # nothing of the FMU's added
     assert Path(own["numpy"]).is_relative_to(Path(np.__file__).parents[1]), own["numpy"]
     assert own["values"] == ref
     base = Path(sys.base_prefix) / "bin" / f"python{PY}"

@@ -17,8 +17,8 @@
  *     find its symbols; libpython is never a DT_NEEDED), start it isolated through
  *     <id>-embed.so (fmi2_embed.c); a --host-python FMU loads the recorded libpython and
  *     the implementation initializes it as before;
- *   - a Python of the record's major.minor (a Python host): use it; a portable FMU appends
- *     its site-packages to the end of sys.path (the host's numpy first);
+ *   - a Python of the record's major.minor (a Python host): use it, with the host's numpy;
+ *     only a host without numpy gets the FMU's site-packages at the end of sys.path;
  *
  * then dlopen()s binaries/linux64/<modelIdentifier>-python.so (RTLD_LOCAL; compiled against
  * that Python's headers, not linked to libpython), calls its boot() and forwards every call
@@ -377,9 +377,9 @@ static int preload(const config *cfg, char *err, size_t n)
     return 0;
 }
 
-/* a Python host of the FMU's version runs the model in its own interpreter: the FMU's site
- * folders go to the END of sys.path, so the host's packages (its numpy) come first and the
- * FMU's fill in what the host lacks */
+/* a Python host of the FMU's version runs the model in its own interpreter: with the host's
+ * numpy when it has one (nothing is added to sys.path), else the FMU's site folders go to
+ * the END of sys.path and fill in what the host lacks (for the life of the process) */
 static int append_site_dirs(const config *cfg, char *err, size_t n)
 {
     int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
@@ -395,8 +395,13 @@ static int append_site_dirs(const config *cfg, char *err, size_t n)
         size_t len = strlen(cfg->site_dirs[i]);
         char *code = malloc(2 * len + 256);
         if (!code) return -1;
-        int k = sprintf(code, "(lambda s, p: p in s.path or s.path.append(p))("
-                              "__import__('sys'), bytes.fromhex('");
+        /* only when the host has no numpy of its own: a folder of the unzipped FMU must
+         * not stay on sys.path after its instances are gone (the master may delete it and
+         * anyone may re-create it), so it is added only where nothing else would serve */
+        int k = sprintf(code, "(lambda s, u, p: p in s.path or u.find_spec('numpy') is not "
+                              "None or s.path.append(p))(__import__('sys'), "
+                              "__import__('importlib.util', fromlist=['util']), "
+                              "bytes.fromhex('");
         for (size_t j = 0; j < len; j++) {
             unsigned char c = (unsigned char)cfg->site_dirs[i][j];
             code[k++] = hex[c >> 4];
