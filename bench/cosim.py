@@ -44,19 +44,13 @@ _RUN = textwrap.dedent("""
 
 _FLOOR_SLAVE = '''
 """Trivial slave for the FMI-floor benchmark: the variables of {name}.fmu, no physics."""
-from pythonfmu import Fmi2Slave
-from crane_cosim_fmi import slave as fmi
+from crane_cosim_fmi.slave import TableSlave
 from crane_cosim_fmi.table import Var
 
 
-@fmi.table_slave
-class Floor{name}(Fmi2Slave):
+class Floor{name}(TableSlave):
     VARIABLES = [Var(*row) for row in {rows!r}]
     STATE_MAGIC = "floor"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._table_init()
 
     def _problems(self):
         return []
@@ -65,7 +59,7 @@ class Floor{name}(Fmi2Slave):
         self._model = True
 
     def _advance(self, t, h):
-        return None
+        pass
 '''
 
 

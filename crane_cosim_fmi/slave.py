@@ -16,12 +16,14 @@ import json
 import math
 import traceback
 
-from pythonfmu import Boolean, Integer, Real
+from pythonfmu import Boolean, Fmi2Slave, Integer, Real
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+
+from .component import Refusal
 
 __all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
            "get_booleans", "set_booleans", "enter_initialization", "exit_initialization",
-           "initial_values", "log", "guarded", "TableSlave", "table_slave", "pack_state",
+           "initial_values", "log", "guarded", "TableSlave", "pack_state",
            "unpack_state", "unpack_state_or_none", "Fmi2Status"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -160,19 +162,22 @@ def unpack_state_or_none(magic: str, data: bytes):
         return None
 
 
-class TableSlave:
-    """The lifecycle every slave of the project shares, installed by :func:`table_slave`.
+class TableSlave(Fmi2Slave):
+    """The lifecycle every slave of the project shares: the base class of ``Crane`` and
+    ``Wind`` (pythonfmu's builder and loaders take the most derived ``Fmi2Slave`` of the
+    slave module).
 
     State kept: ``_v`` (all values by value reference), ``_model`` (the component object,
     None before a successful initialisation), ``_refusal`` (why every step is refused, or
-    None), ``_start_time``. A slave supplies ``VARIABLES``, ``STATE_MAGIC`` and five hooks:
+    None), ``_start_time``. A slave supplies ``VARIABLES``, ``STATE_MAGIC`` and five hooks,
+    on the component contract of :mod:`crane_cosim_fmi.component`:
 
     * ``_problems()`` -> list of messages (bad parameters), from the values set;
-    * ``_start()`` -> None or a refusal message: build ``_model`` at ``_start_time`` and write
-      the initial outputs into ``_v``;
-    * ``_advance(t, h)`` -> None or a refusal message: one communication step, outputs into
-      ``_v``;
-    * ``_model_state()`` -> an immutable snapshot of ``_model`` (JSON-able);
+    * ``_start()``: build ``_model`` at ``_start_time`` and write the initial outputs into
+      ``_v``; raise :class:`~.component.Refusal` to refuse;
+    * ``_advance(t, h)``: one communication step, outputs into ``_v``; raise
+      :class:`~.component.Refusal` to refuse (the model's state stays at ``t``);
+    * ``_model_state()`` -> the component's state, a tuple of numbers (JSON-able);
     * ``_restore_model(snapshot)``: rebuild ``_model`` from the values and a snapshot.
 
     Refusals: a bad parameter, or an input that is not finite, is logged and
@@ -185,6 +190,10 @@ class TableSlave:
     """
 
     REQUIRED_SUPPORT = 1
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._table_init()
 
     get_real = get_values
     set_real = set_values
@@ -229,9 +238,11 @@ class TableSlave:
                 self._refuse("invalid parameters, every step will be refused:\n  "
                              + "\n  ".join(problems))
             return
-        msg = self._start()
-        if msg is not None and not quiet:
-            self._refuse(msg)
+        try:
+            self._start()
+        except Refusal as exc:
+            if not quiet:
+                self._refuse(str(exc))
 
     def _input_problems(self):
         """Real inputs that are not finite (the model would start from NaN)."""
@@ -251,9 +262,10 @@ class TableSlave:
         if self._refusal is not None:
             log(self, f"step at t = {t} s refused: {self._refusal}")
             return False
-        msg = self._advance(t, h)
-        if msg is not None:
-            log(self, f"step from t = {t} s by {h} s refused: {msg}")
+        try:
+            self._advance(t, h)
+        except Refusal as exc:
+            log(self, f"step from t = {t} s by {h} s refused: {exc}")
             return False
         return True
 
@@ -293,17 +305,3 @@ class TableSlave:
     @classmethod
     def _fmu_state_from_bytes(cls, data):
         return unpack_state_or_none(cls.STATE_MAGIC, data)
-
-
-def table_slave(cls):
-    """Class decorator: give a pythonfmu slave class the shared :class:`TableSlave`
-    lifecycle. (pythonfmu's stock binary finds the class by the literal line
-    ``class Name(Fmi2Slave):``, so the shared part cannot be a base class.) The class's own
-    ``__init__`` must call ``self._table_init()`` after ``super().__init__``."""
-    import abc
-
-    for name, value in vars(TableSlave).items():
-        if name.startswith("__") or name in vars(cls):
-            continue
-        setattr(cls, name, value)
-    return abc.update_abstractmethods(cls)      # do_step is abstract in Fmi2Slave

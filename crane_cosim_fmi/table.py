@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-__all__ = ["Var", "UNITS", "parameter", "input_", "output", "markdown_table"]
+__all__ = ["Var", "UNITS", "parameter", "parameter_vars", "input_", "output",
+           "markdown_table"]
 
 
 class Var(NamedTuple):
@@ -29,6 +30,16 @@ def parameter(name, start, unit, description, type="Real", display=None, variabi
     if type != "Real":
         unit = display = None
     return Var(name, type, "parameter", variability, start, unit, display, description)
+
+
+def parameter_vars(infos) -> list[Var]:
+    """The parameter rows of an FMU from its component's
+    :class:`~crane_cosim_fmi.component.ParameterInfo` table (the description carries the
+    provenance in brackets)."""
+    return [parameter(i.fmu_name, i.default, i.unit, f"{i.description} [{i.source}]",
+                      type="Integer" if i.integer else "Real",
+                      display=None if i.display in (None, i.unit) else i.display)
+            for i in infos]
 
 
 def input_(name, start, unit, description, type="Real", display=None):

@@ -7,10 +7,22 @@ module docstrings: :mod:`.parameters` (the parameter set and the ``paper`` prese
 monolithic reference).
 """
 
-from .parameters import CraneParameters, ParameterError, PAPER, PRESETS, parameter_info
-from .model import (Constants, derive, rhs, evaluate, outputs, energy, Outputs,
-                    state_problem, STATE_NAMES, INPUT_NAMES, SWING_LIMIT)
 from .equilibrium import static_equilibrium
+from .integrate import FixedStepRK4, simulate_fixed, simulate_reference
+from .model import (
+    INPUT_NAMES,
+    STATE_NAMES,
+    SWING_LIMIT,
+    Constants,
+    Outputs,
+    derive,
+    energy,
+    evaluate,
+    outputs,
+    rhs,
+    state_problem,
+)
+from .parameters import PAPER, PRESETS, CraneParameters, ParameterError, parameter_info
 
 # The drive profiles (crane_drives) load on first use: an FMU never needs them, and a master
 # that has its own copy of crane_drives must not lend it to the FMUs it runs.
@@ -23,8 +35,6 @@ def __getattr__(name):
 
         return getattr(drives, name)
     raise AttributeError(f"module 'crane_fmu' has no attribute {name!r}")
-
-from .integrate import FixedStepRK4, simulate_fixed, simulate_reference
 
 __all__ = [
     "CraneParameters", "ParameterError", "PAPER", "PRESETS", "parameter_info",

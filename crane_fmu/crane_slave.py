@@ -8,20 +8,15 @@ state leaving the model's validity gives fmi2Discard with the reason in the log,
 staying at the last good communication point.
 """
 
-from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from crane_cosim_fmi import __version__
-from crane_cosim_fmi import slave as fmi
-from crane_fmu.interface import INPUTS, OUTPUTS, VARIABLES, VR, params_from_values
+from crane_cosim_fmi.slave import TableSlave
+from crane_fmu.interface import COMMANDS, OUTPUT_VALUES, VARIABLES, WIND, params_from_values
 from crane_fmu.simulator import CraneSimulator
 
-_I0 = VR[INPUTS[0].name]
-_O0, _O1 = VR[OUTPUTS[0].name], VR[OUTPUTS[-1].name] + 1
 
-
-@fmi.table_slave
-class Crane(Fmi2Slave):
+class Crane(TableSlave):
     author = "crane-cosim"
     description = ("9-DOF rigid-flexible boom-hoisting model of a lattice-boom crawler crane "
                    "(slew, luff, boom-head elasticity, hoist rope, payload swing) with GB/T 3811 "
@@ -30,10 +25,6 @@ class Crane(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES
     STATE_MAGIC = "crane-cosim Crane state 1"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._table_init()
 
     def _simulator(self):
         params, max_step, slack_limit = params_from_values(self._v)
@@ -45,15 +36,13 @@ class Crane(Fmi2Slave):
     def _start(self):
         """The static equilibrium of the parameters under the wind inputs set."""
         self._model = sim = self._simulator()
-        sim.initialize(wind=self._v[_I0 + 3:_I0 + 7], time=self._start_time)
-        self._v[_O0:_O1] = sim.output_values()
+        sim.initialize(wind=self._v[WIND], time=self._start_time)
+        self._v[OUTPUT_VALUES] = sim.output_values()
 
     def _advance(self, t, h):
         v = self._v
-        msg = self._model.step(t, h, v[_I0:_I0 + 3], v[_I0 + 3:_I0 + 7])
-        if msg is None:
-            v[_O0:_O1] = self._model.output_values()
-        return msg
+        self._model.step(t, h, v[COMMANDS], v[WIND])
+        v[OUTPUT_VALUES] = self._model.output_values()
 
     def _model_state(self):
         return self._model.get_state()

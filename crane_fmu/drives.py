@@ -5,8 +5,14 @@ importing ``crane_fmu``: a process that has imported ``crane_fmu`` makes every C
 loads run that copy instead of the one bundled (and compiled) in the FMU.
 """
 
-from crane_drives import (Held, PiecewiseLinearRate, Profile, QuadraticSegment,  # noqa: F401
-                          SmoothRate, drive_inputs)
+from crane_drives import (  # noqa: F401
+                          Held,
+                          PiecewiseLinearRate,
+                          Profile,
+                          QuadraticSegment,
+                          SmoothRate,
+                          drive_inputs,
+)
 
 __all__ = ["SmoothRate", "PiecewiseLinearRate", "QuadraticSegment", "Held", "drive_inputs",
            "Profile"]

@@ -9,36 +9,42 @@ product contract. Parameters come from :class:`~crane_fmu.parameters.CraneParame
 
 from __future__ import annotations
 
-from crane_cosim_fmi.table import Var, input_, output, parameter
+from crane_cosim_fmi.table import Var, input_, output, parameter, parameter_vars
 
 from .parameters import CraneParameters, parameter_info
-from .simulator import MAX_STEP_RANGE, MAX_SUBSTEPS, OUTPUT_NAMES, SLACK_TIME_LIMIT_RANGE
+from .simulator import (
+    MAX_STEP_DEFAULT,
+    MAX_STEP_RANGE,
+    MAX_SUBSTEPS,
+    OUTPUT_NAMES,
+    SLACK_TIME_LIMIT_DEFAULT,
+    SLACK_TIME_LIMIT_RANGE,
+    STEP_INPUT_NAMES,
+)
 
 __all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "SOLVER_DEFAULTS",
-           "params_from_values"]
+           "params_from_values", "COMMANDS", "WIND", "OUTPUT_VALUES"]
 
 #: FMU-only settings (not physics): name -> (default, unit, description)
 SOLVER_DEFAULTS = {
-    "solver.max_step": (0.01, "s", "longest RK4 sub-step inside a communication step; the "
-                        "step is divided into ceil(H / max_step) equal sub-steps"
+    "solver.max_step": (MAX_STEP_DEFAULT, "s",
+                        "longest RK4 sub-step inside a communication step; the step is "
+                        "divided into ceil(H / max_step) equal sub-steps"
                         f" [range [{MAX_STEP_RANGE[0]:g}, {MAX_STEP_RANGE[1]:g}] s: shorter "
                         "sub-steps add only round-off and work, longer ones cannot follow the "
                         "swing; also at most 2 / omega of the stiffest mode (RK4 stability), "
                         f"and a step may take at most {MAX_SUBSTEPS} sub-steps]"),
-    "rope.slack.time_limit": (1.0, "s", "longest time the rope may stay slack (payload falling "
-                              "or bouncing) before a step is refused with fmi2Discard"
+    "rope.slack.time_limit": (SLACK_TIME_LIMIT_DEFAULT, "s",
+                              "longest time the rope may stay slack (payload falling or "
+                              "bouncing) before a step is refused with fmi2Discard"
                               f" [range (0, {SLACK_TIME_LIMIT_RANGE[1]:g}] s: an hour of "
                               "slack rope is no lift any more]"),
 }
 
-PARAMETERS: list[Var] = [
-    parameter(r["fmi_name"], r["default"], r["unit"], f"{r['desc']} [{r['source']}]",
-              type="Integer" if r["integer"] else "Real",
-              display=None if r["display"] == r["unit"] else r["display"])
-    for r in parameter_info()
-] + [parameter(name, d, u, desc) for name, (d, u, desc) in SOLVER_DEFAULTS.items()]
+PARAMETERS: list[Var] = parameter_vars(parameter_info()) + [
+    parameter(name, d, u, desc) for name, (d, u, desc) in SOLVER_DEFAULTS.items()]
 
-INPUTS: list[Var] = [
+_INPUTS: list[Var] = [
     input_("slew.rate.cmd", 0.0, "rad/s", "commanded slew rate, about +z (counter-clockwise "
            "seen from above); the drive reaches it at the end of the step", display="deg/s"),
     input_("luff.rate.cmd", 0.0, "rad/s", "commanded luffing rate, positive raises the boom",
@@ -50,6 +56,8 @@ INPUTS: list[Var] = [
     input_("wind.payload.vel.x", 0.0, "m/s", "air velocity at the payload, global x"),
     input_("wind.payload.vel.y", 0.0, "m/s", "air velocity at the payload, global y"),
 ]
+#: the inputs in the order the simulator takes them (:data:`~.simulator.STEP_INPUT_NAMES`)
+INPUTS: list[Var] = [next(v for v in _INPUTS if v.name == n) for n in STEP_INPUT_NAMES]
 
 _OUT = {
     "slew.angle": ("rad", "deg", "slew angle alpha, from global +x about +z"),
@@ -98,12 +106,18 @@ OUTPUTS: list[Var] = [
 VARIABLES: list[Var] = PARAMETERS + INPUTS + OUTPUTS
 VR: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
 
-_FIELDS = {r["fmi_name"]: r["name"] for r in parameter_info()}
+#: named slices of the value list: the drive commands, the air velocities, the outputs
+COMMANDS = slice(VR["slew.rate.cmd"], VR["hoist.rate.cmd"] + 1)
+WIND = slice(VR["wind.head.vel.x"], VR["wind.payload.vel.y"] + 1)
+OUTPUT_VALUES = slice(VR[OUTPUTS[0].name], VR[OUTPUTS[-1].name] + 1)
+assert [v.name for v in VARIABLES[COMMANDS] + VARIABLES[WIND]] == list(STEP_INPUT_NAMES)
+
+_FIELDS = {i.fmu_name: i.name for i in parameter_info()}
 
 
 def params_from_values(values) -> tuple[CraneParameters, float, float]:
     """(physical parameters, solver.max_step, rope.slack.time_limit) from the flat value
     list of the table (values in VR order)."""
-    kw = {field: values[VR[fmi]] for fmi, field in _FIELDS.items()}
+    kw = {field: values[VR[fmu]] for fmu, field in _FIELDS.items()}
     return (CraneParameters(**kw), values[VR["solver.max_step"]],
             values[VR["rope.slack.time_limit"]])

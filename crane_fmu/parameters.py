@@ -1,22 +1,25 @@
 """Physical parameters of the boom-hoisting model, with units, ranges and provenance.
 
 One frozen dataclass, :class:`CraneParameters`, holds every physical parameter of the
-9-DOF model in SI units. Each field carries metadata (read it with :func:`parameter_info`):
+9-DOF model in SI units. It follows the project's component contract
+(:mod:`crane_cosim_fmi.component`, the same as the wind's): each field is described by a
+:class:`~crane_cosim_fmi.component.ParameterInfo` (read them with :func:`parameter_info`):
 
-========== =============================================================================
-key        meaning
-========== =============================================================================
-fmi_name   the structured FMU variable name (``boom.head.stiffness.z``), a product contract
-unit       SI unit symbol as declared in the FMU (``m``, ``kg``, ``N/m``, ``rad`` ...)
-display    a display unit for humans where one helps (``deg``, ``t``, ``mm``)
-desc       one line: what the parameter is, frame and sign where they matter
-low, high  valid range; ``low_open`` / ``high_open`` say whether the bound is excluded
-source     provenance: ``paper ...``, ``calibrated: ...`` or ``assumed: why``
-========== =============================================================================
+=========== =============================================================================
+attribute   meaning
+=========== =============================================================================
+fmu_name    the structured FMU variable name (``boom.head.stiffness.z``), a product contract
+unit        SI unit symbol as declared in the FMU (``m``, ``kg``, ``N/m``, ``rad`` ...)
+display     a display unit for humans where one helps (``deg``, ``t``, ``mm``)
+description one line: what the parameter is, frame and sign where they matter
+low, high   valid range; ``low_open`` / ``high_open`` say whether the bound is excluded
+source      provenance: ``paper ...``, ``calibrated: ...`` or ``assumed: why``
+=========== =============================================================================
 
-Building a set never raises: call :meth:`CraneParameters.validate` to get every problem at
-once, or :meth:`CraneParameters.check` to raise one :class:`ParameterError` (a
-``ValueError``) that lists them all. The dynamic model validates the set it is given.
+Building a set never raises: :meth:`~crane_cosim_fmi.component.ParameterSet.problems` lists
+every problem at once, :meth:`~crane_cosim_fmi.component.ParameterSet.check` raises one
+:class:`ParameterError` (a ``ValueError``) that lists them all. The dynamic model checks the
+set it is given.
 
 The ``paper`` preset (:data:`PAPER`, docs/model.md section 10) is the 50 t slewing case of the
 source paper. The boom-head mass ``m_r`` and the boom-normal stiffness ``kz`` are calibrated
@@ -27,13 +30,15 @@ justified in its ``source`` line.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
+
+from crane_cosim_fmi.component import ParameterError, ParameterInfo, ParameterSet, parameter
 
 __all__ = [
     "CraneParameters",
     "ParameterError",
+    "ParameterInfo",
     "parameter_info",
     "PAPER",
     "PRESETS",
@@ -41,22 +46,8 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
-    """A parameter set has one or more invalid values; ``problems`` lists them all."""
-
-    def __init__(self, problems: list[str]):
-        self.problems = list(problems)
-        super().__init__(
-            f"{len(self.problems)} invalid crane parameter(s):\n  " + "\n  ".join(self.problems)
-        )
-
-
-def _p(default, fmi_name, unit, desc, source, low=None, high=None, low_open=False,
-       high_open=False, display=None, integer=False):
-    meta = dict(fmi_name=fmi_name, unit=unit, desc=desc, source=source, low=low, high=high,
-                low_open=low_open, high_open=high_open, display=display or unit,
-                integer=integer)
-    return field(default=default, metadata=meta)
+def _p(default, fmu_name, unit, desc, source, *, display=None, **bounds):
+    return parameter(default, fmu_name, unit, desc, source, display=display or unit, **bounds)
 
 
 # --- the paper's calibration (docs/model.md section 10) -------------------------------------
@@ -82,7 +73,7 @@ _M_R, _KZ = paper_calibration()
 
 
 @dataclass(frozen=True)
-class CraneParameters:
+class CraneParameters(ParameterSet):
     """Every physical parameter of the boom-hoisting model (SI units).
 
     Frames (docs/model.md section 2): global o-xyz at the turntable centre, z up; the slewing
@@ -103,7 +94,7 @@ class CraneParameters:
         low=0.0, high=50.0)
     boom_head_mass: float = _p(
         _M_R, "boom.head.mass", "kg",
-        "equivalent boom mass m_r lumped at the boom head", 
+        "equivalent boom mass m_r lumped at the boom head",
         "calibrated: 1000 mm Z deflection unladen and 1767.3 mm with 50 t (paper Sect. 4.2) "
         "via uz = -(m_r + m_q) g cos(beta)/kz; range [10 kg, 10000 t]: outside it a unit "
         "mistake, and a mass near 0 makes the boom modes' frequency sqrt(k/m_r) unbounded",
@@ -119,13 +110,15 @@ class CraneParameters:
         _KZ, "boom.head.stiffness.y", "N/m",
         "boom-head stiffness ky in the lateral direction y3",
         "assumed: equal to the calibrated kz; the paper gives one boom-head stiffness and a "
-        "lattice boom of near-square section bends alike in both planes; range [100, 1e10] N/m: 1e10 is 300 times the axial "
+        "lattice boom of near-square section bends alike in both planes; range [100, 1e10] "
+        "N/m: 1e10 is 300 times the axial "
         "stiffness of the paper's boom; beyond, the modes need RK4 sub-steps shorter than "
         "any sensible solver.max_step (and 1e300 overflows)", low=1.0e2, high=1.0e10)
     boom_stiffness_z: float = _p(
         _KZ, "boom.head.stiffness.z", "N/m",
         "boom-head stiffness kz normal to the boom in the luffing plane (z3)",
-        "calibrated: with m_r from the paper's two Z deflections (docs/model.md section 10); range [100, 1e10] N/m: 1e10 is 300 times the axial "
+        "calibrated: with m_r from the paper's two Z deflections (docs/model.md section 10); "
+        "range [100, 1e10] N/m: 1e10 is 300 times the axial "
         "stiffness of the paper's boom; beyond, the modes need RK4 sub-steps shorter than "
         "any sensible solver.max_step (and 1e300 overflows)", low=1.0e2, high=1.0e10)
     boom_damping_ratio: float = _p(
@@ -208,59 +201,12 @@ class CraneParameters:
         "assumed: 9.81 m/s2, the value the calibration of m_r and kz uses",
         low=0.0, high=30.0, low_open=True)
 
-    # -- validation ----------------------------------------------------------------------
-    def validate(self) -> list[str]:
-        """Every problem of this set, one line each naming the parameter and its value."""
-        problems: list[str] = []
-        for f in fields(self):
-            m = f.metadata
-            v = getattr(self, f.name)
-            label = f"{f.name} ({m['fmi_name']}) = {v!r}"
-            if m["integer"]:
-                if isinstance(v, bool) or not isinstance(v, int):
-                    problems.append(f"{label}: must be an integer")
-                    continue
-            else:
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    problems.append(f"{label}: must be a real number")
-                    continue
-                if not math.isfinite(v):
-                    problems.append(f"{label}: must be finite")
-                    continue
-            lo, hi = m["low"], m["high"]
-            if lo is not None and (v <= lo if m["low_open"] else v < lo):
-                problems.append(f"{label} [{m['unit']}]: must be {'>' if m['low_open'] else '>='}"
-                                f" {lo:g}")
-            if hi is not None and (v >= hi if m["high_open"] else v > hi):
-                problems.append(f"{label} [{m['unit']}]: must be {'<' if m['high_open'] else '<='}"
-                                f" {hi:g}")
-        return problems
-
-    def check(self) -> "CraneParameters":
-        """Return ``self`` if valid, else raise :class:`ParameterError` listing every problem."""
-        problems = self.validate()
-        if problems:
-            raise ParameterError(problems)
-        return self
-
-    def replace(self, **changes) -> "CraneParameters":
-        """A copy with some fields changed (``dataclasses.replace``)."""
-        return dataclasses.replace(self, **changes)
-
-    @classmethod
-    def from_fmi(cls, values: dict) -> "CraneParameters":
-        """Build a set from FMU-style names (``{'payload.mass': 1e4}``); unknown names raise
-        ``KeyError`` listing the valid ones."""
-        by_fmi = {f.metadata["fmi_name"]: f.name for f in fields(cls)}
-        unknown = sorted(set(values) - set(by_fmi))
-        if unknown:
-            raise KeyError(f"unknown crane parameter(s) {unknown}; valid: {sorted(by_fmi)}")
-        return cls(**{by_fmi[k]: v for k, v in values.items()})
+    KIND = "crane"
 
 
-def parameter_info() -> list[dict]:
-    """The parameter table: one dict per field with ``name``, ``default`` and the metadata."""
-    return [dict(name=f.name, default=f.default, **f.metadata) for f in fields(CraneParameters)]
+def parameter_info() -> tuple[ParameterInfo, ...]:
+    """The parameter table: one :class:`ParameterInfo` per field, in order."""
+    return CraneParameters.info()
 
 
 #: The paper's 50 t slewing case (docs/model.md section 10).

@@ -11,11 +11,12 @@ inertial excitation is kept, positions are exact quadratics, the reactions stay 
 impulses) and RK4 keeps its order. The drive follows a command with a lag of one step,
 which vanishes as the step shrinks. Wind inputs are held over the step.
 
-Validity. A step is refused (the caller gets a message, the state is left as it was before
-the step) when an input is not finite, a drive leaves its range (luffing angle outside
-(0, 90) deg, rope shorter than :data:`ROPE_LENGTH_MIN`: the hook block would hit the
-sheaves), the state leaves the model's validity (:func:`crane_fmu.model.state_problem`), or
-the rope stays slack for longer than ``slack_time_limit``.
+Validity. A step is refused (:class:`~crane_cosim_fmi.component.Refusal` is raised with the
+reason, the state is left as it was before the step) when an input is not finite, a drive
+leaves its range (luffing angle outside (0, 90) deg, rope shorter than
+:data:`ROPE_LENGTH_MIN`: the hook block would hit the sheaves), the state leaves the model's
+validity (:func:`crane_fmu.model.state_problem`), or the rope stays slack for longer than
+``slack_time_limit``.
 """
 
 from __future__ import annotations
@@ -23,13 +24,16 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
+from crane_cosim_fmi.component import ParameterError, Refusal
+
 from .equilibrium import static_equilibrium
 from .integrate import FixedStepRK4
 from .model import Constants, derive, outputs, state_problem
 from .parameters import PAPER, CraneParameters
 
-__all__ = ["CraneSimulator", "ROPE_LENGTH_MIN", "OUTPUT_NAMES", "MAX_STEP_RANGE",
-           "SLACK_TIME_LIMIT_RANGE", "MAX_SUBSTEPS", "RK4_OMEGA_H_MAX"]
+__all__ = ["CraneSimulator", "ROPE_LENGTH_MIN", "STEP_INPUT_NAMES", "OUTPUT_NAMES",
+           "MAX_STEP_RANGE", "SLACK_TIME_LIMIT_RANGE", "MAX_SUBSTEPS", "RK4_OMEGA_H_MAX",
+           "MAX_STEP_DEFAULT", "SLACK_TIME_LIMIT_DEFAULT", "Refusal"]
 
 #: Shortest rope length (m) the hoist may reach: below it the hook block meets the sheaves.
 ROPE_LENGTH_MIN = 1.0
@@ -46,6 +50,13 @@ MAX_SUBSTEPS = 100_000
 #: Fixed-step RK4 is stable for omega * h < 2.83 on the imaginary axis; the stiffest mode
 #: of a parameter set must keep omega * max_step within this margin.
 RK4_OMEGA_H_MAX = 2.0
+
+#: the inputs of a step, in order: the three drive rate commands, then the air velocities
+STEP_INPUT_NAMES = ("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd", "wind.head.vel.x",
+                    "wind.head.vel.y", "wind.payload.vel.x", "wind.payload.vel.y")
+#: the solver settings' defaults (s): RK4 sub-step, and how long the rope may stay slack
+MAX_STEP_DEFAULT = 0.01
+SLACK_TIME_LIMIT_DEFAULT = 1.0
 
 #: Order of :meth:`CraneSimulator.output_values`.
 OUTPUT_NAMES = (
@@ -69,8 +80,8 @@ class CraneSimulator:
     slack_time_limit : how long the rope may stay slack (s) before a step is refused.
     """
 
-    def __init__(self, params: CraneParameters = PAPER, max_step: float = 0.01,
-                 slack_time_limit: float = 1.0):
+    def __init__(self, params: CraneParameters = PAPER, max_step: float = MAX_STEP_DEFAULT,
+                 slack_time_limit: float = SLACK_TIME_LIMIT_DEFAULT):
         self.params = params
         self.max_step = max_step
         self.slack_time_limit = slack_time_limit
@@ -87,7 +98,7 @@ class CraneSimulator:
     # -- set-up -------------------------------------------------------------------------
     def problems(self) -> list[str]:
         """Every problem of the parameter and solver settings (empty when valid)."""
-        probs = self.params.validate()
+        probs = self.params.problems()
         for name, v, (lo, hi) in (("solver.max_step", self.max_step, MAX_STEP_RANGE),
                                   ("rope.slack.time_limit", self.slack_time_limit,
                                    SLACK_TIME_LIMIT_RANGE)):
@@ -120,10 +131,10 @@ class CraneSimulator:
 
     def configure(self):
         """Validate the settings and derive the constants (the state is left alone).
-        Raises ValueError listing every problem."""
+        Raises :class:`ParameterError` (a ValueError) listing every problem."""
         probs = self.problems()
         if probs:
-            raise ValueError(f"{len(probs)} invalid crane setting(s):\n  " + "\n  ".join(probs))
+            raise ParameterError(probs, "crane")
         self.c = derive(self.params)
         self._rk = FixedStepRK4(self.c, self.max_step)
         self._h_max = MAX_SUBSTEPS * self.max_step
@@ -142,23 +153,22 @@ class CraneSimulator:
         self._update_outputs()
 
     # -- stepping ------------------------------------------------------------------------
-    def step(self, t: float, H: float, cmd: Sequence[float], wind: Sequence[float]) -> str | None:
+    def step(self, t: float, H: float, cmd: Sequence[float], wind: Sequence[float]) -> None:
         """Advance from ``t`` to ``t + H`` with rate commands ``cmd = (slew rate [rad/s], luff
         rate [rad/s], hoist rate [m/s, positive pays out])`` and the air velocities ``wind``.
-        Returns None, or a message saying why the step was refused (state unchanged)."""
+        Raises :class:`Refusal` saying why the step was refused (state unchanged)."""
         if not (H > 0.0 and math.isfinite(H)):
-            return f"communication step size {H!r} s must be > 0"
+            raise Refusal(f"communication step size {H!r} s must be > 0")
         if H > self._h_max:
-            return (f"a communication step of {H:g} s needs {self._rk.substeps(H):.4g} RK4 "
-                    f"sub-steps of at most solver.max_step = {self.max_step:g} s, more than "
-                    f"the {MAX_SUBSTEPS} allowed in one step: use steps <= {self._h_max:g} s")
+            raise Refusal(f"a communication step of {H:g} s needs {self._rk.substeps(H):.4g} "
+                          f"RK4 sub-steps of at most solver.max_step = {self.max_step:g} s, "
+                          f"more than the {MAX_SUBSTEPS} allowed in one step: use steps <= "
+                          f"{self._h_max:g} s")
         c0, c1, c2 = cmd
         if not math.isfinite(c0 + c1 + c2 + sum(wind, 0.0)):    # one test on the hot path
-            names = ("slew.rate.cmd", "luff.rate.cmd", "hoist.rate.cmd", "wind.head.vel.x",
-                     "wind.head.vel.y", "wind.payload.vel.x", "wind.payload.vel.y")
-            for name, v in zip(names, (*cmd, *wind)):
+            for name, v in zip(STEP_INPUT_NAMES, (*cmd, *wind)):
                 if not math.isfinite(v):
-                    return f"input {name} = {v!r} at t = {t:.6g} s is not finite"
+                    raise Refusal(f"input {name} = {v!r} at t = {t:.6g} s is not finite")
         al, w, be, bd, l, ld = self.drive
         # constant drive accelerations over the step: the rates reach the commands at t + H
         aa, ab, al_ = (c0 - w) / H, (c1 - bd) / H, (c2 - ld) / H
@@ -166,11 +176,11 @@ class CraneSimulator:
         be1 = be + (bd + 0.5 * ab * H) * H
         l1 = l + (ld + 0.5 * al_ * H) * H
         if not 0.0 < be1 < 0.5 * math.pi:
-            return (f"luffing angle would reach {math.degrees(be1):.3f} deg at t = {t + H:.6g} s,"
-                    " outside (0, 90) deg")
+            raise Refusal(f"luffing angle would reach {math.degrees(be1):.3f} deg at "
+                          f"t = {t + H:.6g} s, outside (0, 90) deg")
         if l1 < ROPE_LENGTH_MIN:
-            return (f"rope length would reach {l1:.4g} m at t = {t + H:.6g} s, below "
-                    f"{ROPE_LENGTH_MIN} m (hook block at the sheaves)")
+            raise Refusal(f"rope length would reach {l1:.4g} m at t = {t + H:.6g} s, below "
+                          f"{ROPE_LENGTH_MIN} m (hook block at the sheaves)")
         wx, wy, px, py = wind
 
         def inputs(tt):       # the drives as exact quadratics in time, the wind held
@@ -183,24 +193,24 @@ class CraneSimulator:
         try:
             x = self._rk.advance(self.x, t, H, inputs)
             problem = state_problem(x, u_end, self.c)
-            if problem:
-                return f"at t = {t + H:.6g} s: {problem}"
-            o = outputs(x, u_end, self.c)
+            o = None if problem else outputs(x, u_end, self.c)
         except (ValueError, OverflowError, ZeroDivisionError) as exc:
-            return (f"from t = {t:.6g} s the state left what the model can compute ({exc}): "
-                    "the motion is unstable or outside the model's validity")
+            raise Refusal(f"from t = {t:.6g} s the state left what the model can compute "
+                          f"({exc}): the motion is unstable or outside the model's "
+                          "validity") from None
+        if problem or o is None:
+            raise Refusal(f"at t = {t + H:.6g} s: {problem}")
         slack_time = self.slack_time + H if o.slack else 0.0
         if slack_time > self.slack_time_limit:
-            return (f"rope slack for {slack_time:.3g} s at t = {t + H:.6g} s (limit "
-                    f"{self.slack_time_limit:g} s): the payload is falling or bouncing, "
-                    "outside the model's validity")
+            raise Refusal(f"rope slack for {slack_time:.3g} s at t = {t + H:.6g} s (limit "
+                          f"{self.slack_time_limit:g} s): the payload is falling or bouncing, "
+                          "outside the model's validity")
         self.x = x
         self.drive = [al1, c0, be1, c1, l1, c2]
         self.wind = [wx, wy, px, py]
         self.slack_time = slack_time
         self.time = t + H
         self._update_outputs(u_end, o)
-        return None
 
     # -- outputs -------------------------------------------------------------------------
     def _inputs_now(self) -> list[float]:

@@ -62,9 +62,9 @@ def _table(rows) -> str:
 def crane_table() -> str:
     from crane_fmu.parameters import parameter_info
 
-    return _table((r["name"], r["fmi_name"], r["default"], r["unit"],
-                   _range(r["low"], r["high"], r["low_open"], r["high_open"]), r["source"])
-                  for r in parameter_info())
+    return _table((i.name, i.fmu_name, i.default, i.unit,
+                   _range(i.low, i.high, i.low_open, i.high_open), i.source)
+                  for i in parameter_info())
 
 
 def solver_table() -> str:
@@ -77,10 +77,9 @@ def solver_table() -> str:
 
 
 def wind_table() -> str:
-    from wind_fmu.parameters import WindParameters, parameter_info
+    from wind_fmu.parameters import parameter_info
 
-    d = WindParameters()
-    return _table((i.name, i.fmu_name, getattr(d, i.name), i.unit,
+    return _table((i.name, i.fmu_name, i.default, i.unit,
                    _range(i.low, i.high, i.low_open, i.high_open), i.source)
                   for i in parameter_info())
 

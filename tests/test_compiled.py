@@ -20,8 +20,7 @@ _RUN = textwrap.dedent("""
     rows = []
     for k in range(3000):
         cmd = [0.05 if k > 50 else 0.0, -0.001 if k > 1000 else 0.0, 0.2 if k > 2000 else 0.0]
-        msg = sim.step(k * 0.001, 0.001, cmd, [3.0 + 1e-3 * k, 1.0, 3.0, 1.0])
-        assert msg is None, msg
+        sim.step(k * 0.001, 0.001, cmd, [3.0 + 1e-3 * k, 1.0, 3.0, 1.0])
         if k % 100 == 0:
             rows.append([repr(v) for v in sim.output_values()])
     print(json.dumps({"files": [crane_fmu.model.__file__, crane_fmu.simulator.__file__],

@@ -165,7 +165,7 @@ def test_ssp_describes_the_coupled_system(fmus):
 
 def monolithic(parameters, t_eval, stop):
     crane = {k: v for k, v in parameters["crane"].items() if k not in SOLVER_DEFAULTS}
-    p = CraneParameters.from_fmi(crane)
+    p = CraneParameters.from_fmu(crane)
     slew = paper_slew_signal(1).profile
     inputs = drive_inputs(slew, Held(p.luff_angle_start), Held(p.rope_length_start))
     t, X = simulate_reference(derive(p), static_equilibrium(p), inputs, (0.0, stop),

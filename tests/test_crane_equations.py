@@ -234,7 +234,7 @@ def test_bad_parameter_set_lists_every_problem():
     bad = PAPER.replace(payload_mass=-5.0, rope_length_start=0.0, luff_angle_start=2.0,
                         boom_damping_ratio=-0.1, boom_stiffness_x=float("nan"), rope_falls=0,
                         gravity=0.0)
-    problems = bad.validate()
+    problems = bad.problems()
     assert len(problems) == 7
     with pytest.raises(ValueError) as e:
         derive(bad)
@@ -245,16 +245,16 @@ def test_bad_parameter_set_lists_every_problem():
         assert f"{name}" in msg and value in msg, name
     assert "payload.mass" in msg and "rope.length.start" in msg      # FMU names too
     assert isinstance(e.value, ParameterError) and len(e.value.problems) == 7
-    assert PAPER.validate() == []
+    assert PAPER.problems() == []
 
 
 def test_parameter_types_and_fmi_names():
-    assert "must be an integer" in " ".join(PAPER.replace(rope_falls=8.0).validate())
-    assert "must be a real number" in " ".join(PAPER.replace(gravity="9.81").validate())
-    p = CraneParameters.from_fmi({"payload.mass": 1e4, "luff.angle.start": 1.2})
+    assert "must be an integer" in " ".join(PAPER.replace(rope_falls=8.0).problems())
+    assert "is not a number" in " ".join(PAPER.replace(gravity="9.81").problems())
+    p = CraneParameters.from_fmu({"payload.mass": 1e4, "luff.angle.start": 1.2})
     assert p.payload_mass == 1e4 and p.luff_angle_start == 1.2
     with pytest.raises(KeyError, match="payload.mass"):
-        CraneParameters.from_fmi({"payload.mas": 1.0})
+        CraneParameters.from_fmu({"payload.mas": 1.0})
 
 
 def test_state_problem_names_what_left_validity():

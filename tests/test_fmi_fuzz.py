@@ -21,13 +21,11 @@ import math
 import select
 import subprocess
 import sys
-import textwrap
 
 import pytest
+from fmu_host import ROOT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from fmu_host import ROOT
 
 OK, DISCARD, ERROR = 0, 2, 3
 TIMEOUT = 60.0
@@ -101,7 +99,8 @@ addLoggerProxy(ctypes.byref(cb))
 uri = ("file://" + d + "/resources").encode()
 
 def new():
-    c = lib.fmi2Instantiate(b"fuzz", 1, md.guid.encode(), uri, ctypes.cast(ctypes.byref(cb), P), 0, 0)
+    c = lib.fmi2Instantiate(b"fuzz", 1, md.guid.encode(), uri,
+                            ctypes.cast(ctypes.byref(cb), P), 0, 0)
     assert c
     return c
 
@@ -182,7 +181,8 @@ def reference_run(spec):
     ins = [vr[n] for n in spec["inputs"]]
     rows = []
     for k in range(100):
-        assert lib.fmi2SetReal(c, (U * len(ins))(*ins), len(ins), (D * len(ins))(*spec["inputs"].values())) == 0
+        values = (D * len(ins))(*spec["inputs"].values())
+        assert lib.fmi2SetReal(c, (U * len(ins))(*ins), len(ins), values) == 0
         assert lib.fmi2DoStep(c, k * 0.01, 0.01, 1) == 0
         o = (D * len(outs))()
         assert lib.fmi2GetReal(c, (U * len(outs))(*outs), len(outs), o) == 0

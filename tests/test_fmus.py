@@ -14,10 +14,18 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-
-from crane_fmu import (PAPER, Held, PiecewiseLinearRate, derive, drive_inputs, outputs,
-                       simulate_reference, static_equilibrium)
 from fmu_host import Slave
+
+from crane_fmu import (
+    PAPER,
+    Held,
+    PiecewiseLinearRate,
+    derive,
+    drive_inputs,
+    outputs,
+    simulate_reference,
+    static_equilibrium,
+)
 from wind_fmu import WindModel, WindParameters
 
 CONTRACT = {

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from crane_cosim_fmi.component import Refusal
 from crane_fmu import PAPER, PiecewiseLinearRate, QuadraticSegment, SmoothRate
 from crane_fmu.simulator import ROPE_LENGTH_MIN, CraneSimulator
 
@@ -52,7 +53,7 @@ def test_simulator_drive_reaches_each_command_at_the_end_of_the_step():
     sim.initialize()
     h = 0.01
     for k, cmd in enumerate([0.01, 0.03, 0.03, 0.0]):
-        assert sim.step(k * h, h, [cmd, -0.002, 0.1], [0.0] * 4) is None
+        sim.step(k * h, h, [cmd, -0.002, 0.1], [0.0] * 4)
         out = sim.output_dict()
         assert out["slew.rate"] == cmd and out["luff.rate"] == -0.002
         assert out["rope.rate"] == 0.1
@@ -67,11 +68,14 @@ def test_simulator_refusals_leave_the_state_alone():
     sim = CraneSimulator(PAPER.replace(rope_length_start=ROPE_LENGTH_MIN + 0.005))
     sim.initialize()
     before = sim.get_state()
-    msg = sim.step(0.0, 0.01, [0.0, 0.0, -2.0], [0.0] * 4)
-    assert "hook block" in msg and sim.get_state() == before
-    assert "luffing angle" in sim.step(0.0, 0.01, [0.0, 300.0, 0.0], [0.0] * 4)
-    assert "not finite" in sim.step(0.0, 0.01, [0.0, 0.0, 0.0], [0.0, math.nan, 0.0, 0.0])
-    assert "step size" in sim.step(0.0, 0.0, [0.0] * 3, [0.0] * 4)
+    for cmd, wind, why in (([0.0, 0.0, -2.0], [0.0] * 4, "hook block"),
+                           ([0.0, 300.0, 0.0], [0.0] * 4, "luffing angle"),
+                           ([0.0, 0.0, 0.0], [0.0, math.nan, 0.0, 0.0], "not finite")):
+        with pytest.raises(Refusal, match=why):
+            sim.step(0.0, 0.01, cmd, wind)
+        assert sim.get_state() == before
+    with pytest.raises(Refusal, match="step size"):
+        sim.step(0.0, 0.0, [0.0] * 3, [0.0] * 4)
     assert sim.get_state() == before
     bad = CraneSimulator(PAPER.replace(payload_mass=0.0), max_step=-1.0)
     probs = bad.problems()

@@ -27,7 +27,6 @@ from types import SimpleNamespace
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-
 from fmu_host import ROOT, Slave
 from test_fmu_hosts import C_CASES, C_ENV, H, compile_c_host, fmpy_reference, run_c_host
 
@@ -376,9 +375,13 @@ def test_unsupported_calls_status_queries_and_reset(fmus):
 
 def test_guid_mismatch_is_refused(unzipped):
     from fmpy.fmi1 import calloc, free
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                           fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                           fmi2CallbackLoggerTYPE)
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
     from fmpy.logging import addLoggerProxy
 
     d, md = unzipped["Wind"]

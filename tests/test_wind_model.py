@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -223,9 +224,8 @@ def test_state_round_trip_is_bitwise():
     _moving_run(model, 0, 20_000)                   # 200 s, close to a block boundary
     state = model.get_state()
     out_at_state = model.outputs
-    blob = state.to_bytes()
-    assert len(blob) == 76
-    assert WindState.from_bytes(blob) == state
+    blob = json.dumps(state)                        # a tuple of numbers: JSON, bit for bit
+    assert WindState(*json.loads(blob)) == state
     first = _moving_run(model, 20_000, 26_000)      # crosses 204.8 s
     assert first.shape == (6000, 6)
 
@@ -233,7 +233,7 @@ def test_state_round_trip_is_bitwise():
     assert model.get_state() == state
     again = _moving_run(model, 20_000, 26_000)
     fresh = WindModel(p, 1.0, 1.0)                   # other heights, empty cache
-    fresh.set_state(WindState.from_bytes(blob))
+    fresh.set_state(json.loads(blob))
     assert fresh.outputs == out_at_state
     third = _moving_run(fresh, 20_000, 26_000)
     assert np.array_equal(first, again) and np.array_equal(first, third)
@@ -258,12 +258,10 @@ def test_state_is_refused_when_it_does_not_fit():
     s = model.get_state()
     with pytest.raises(ValueError, match="seed 7 cannot be restored into a model of seed 8"):
         WindModel(PARAMS.replace(seed=8)).set_state(s)
-    with pytest.raises(ValueError, match="must be 76 bytes, got 75"):
-        WindState.from_bytes(s.to_bytes()[:-1])
-    with pytest.raises(ValueError, match="not a wind state"):
-        WindState.from_bytes(b"XXXX" + s.to_bytes()[4:])
+    with pytest.raises(ValueError, match="a wind state is 9 numbers"):
+        model.set_state(tuple(s)[:-1])
     with pytest.raises(ValueError, match="not in the grid interval"):
-        model.set_state(WindState(**{**s.__dict__, "time": 50.0}))
+        model.set_state(s._replace(time=50.0))
 
 
 # ------------------------------------------------------------ edge rules

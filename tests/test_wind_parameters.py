@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from wind_fmu import (PAPER_DIRECTION, WindModel, WindParameters, parameter_info,
-                      wind_pressure)
+from wind_fmu import PAPER_DIRECTION, WindModel, WindParameters, parameter_info, wind_pressure
 from wind_fmu.noise import BLOCK_SIZE, normal_block, stream_key
 
 FMU_CONTRACT = {"mean.speed", "mean.direction", "reference.height", "profile.exponent",
@@ -32,17 +31,17 @@ def test_every_field_is_documented_and_the_fmu_names_are_the_contract():
 
 
 def test_defaults_are_no_wind_and_the_paper_case_differs_only_in_speed():
-    d = WindParameters().validate()
+    d = WindParameters().check()
     assert d.mean_speed == 0.0
     assert d.mean_direction == PAPER_DIRECTION == math.radians(30.0)
     assert d.onset_time == 100.0 and d.onset_ramp == 0.0 and d.profile_exponent == 0.0
-    paper = WindParameters.paper_case().validate()
+    paper = WindParameters.paper_case().check()
     assert paper == d.replace(mean_speed=9.35)
-    got = WindParameters.from_fmu_values({"mean.speed": 9.35, "seed": 3,
-                                          "turbulence_intensity": 0.1})
+    got = WindParameters.from_fmu({"mean.speed": 9.35, "seed": 3,
+                                   "turbulence.intensity": 0.1})
     assert (got.mean_speed, got.seed, got.turbulence_intensity) == (9.35, 3, 0.1)
-    with pytest.raises(ValueError, match="unknown wind parameter 'wind.speed'"):
-        WindParameters.from_fmu_values({"wind.speed": 1.0})
+    with pytest.raises(KeyError, match="unknown wind parameter.*wind.speed"):
+        WindParameters.from_fmu({"wind.speed": 1.0})
 
 
 def test_validate_lists_every_problem_with_name_and_value():
@@ -71,20 +70,21 @@ def test_validate_lists_every_problem_with_name_and_value():
     (dict(seed=True), "seed = True must be an integer, not a bool"),
     (dict(seed=2**31), "seed = 2147483648 1 is outside"),
     (dict(min_height=0.0), "min_height (height.min) = 0.0 m is outside the valid range (0, 100]"),
-    (dict(probe_correlation=1.5), "probe_correlation (turbulence.probe_correlation) = 1.5 1 is outside"),
+    (dict(probe_correlation=1.5),
+     "probe_correlation (turbulence.probe_correlation) = 1.5 1 is outside"),
     (dict(grid_step=0.0), "grid_step (turbulence.grid_step) = 0.0 s is outside"),
     (dict(turbulence_intensity=float("nan")), "turbulence_intensity "
      "(turbulence.intensity) = nan is not a finite number"),
 ])
 def test_single_bad_values_are_refused(changes, text):
-    with pytest.raises(ValueError, match="invalid wind parameters") as exc:
-        WindParameters(**changes).validate()
+    with pytest.raises(ValueError, match="invalid wind parameter") as exc:
+        WindParameters(**changes).check()
     assert text in str(exc.value)
     assert len(WindParameters(**changes).problems()) == 1
 
 
 def test_numpy_integer_seed_is_accepted():
-    WindParameters(seed=np.int32(5)).validate()
+    WindParameters(seed=np.int32(5)).check()
     assert WindModel(WindParameters(seed=np.int64(5), mean_speed=9.35, onset_time=0.0)
                      ).advance(1.0) == WindModel(WindParameters(
                          seed=5, mean_speed=9.35, onset_time=0.0)).advance(1.0)

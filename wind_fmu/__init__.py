@@ -6,11 +6,27 @@ Plain numpy; no FMI import (the FMU slave, :mod:`wind_fmu.wind_slave`, wraps it)
 provenance.
 """
 
-from .model import (DEFAULT_HEAD_HEIGHT, DEFAULT_PAYLOAD_HEIGHT, GBT3811_AIR_DENSITY,
-                    OUTPUT_NAMES, TIME_CONSTANT_FACTOR, WindModel, WindState,
-                    profile_speed, ramp_factor, time_constant, wind_pressure)
-from .parameters import (PAPER_DIRECTION, PAPER_MEAN_SPEED, PAPER_ONSET_TIME,
-                         ParameterInfo, WindParameters, parameter_info)
+from .model import (
+                    DEFAULT_HEAD_HEIGHT,
+                    DEFAULT_PAYLOAD_HEIGHT,
+                    GBT3811_AIR_DENSITY,
+                    OUTPUT_NAMES,
+                    TIME_CONSTANT_FACTOR,
+                    WindModel,
+                    WindState,
+                    profile_speed,
+                    ramp_factor,
+                    time_constant,
+                    wind_pressure,
+)
+from .parameters import (
+                    PAPER_DIRECTION,
+                    PAPER_MEAN_SPEED,
+                    PAPER_ONSET_TIME,
+                    ParameterInfo,
+                    WindParameters,
+                    parameter_info,
+)
 
 __all__ = [
     "WindModel", "WindState", "WindParameters", "ParameterInfo", "parameter_info",

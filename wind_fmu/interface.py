@@ -7,21 +7,15 @@ Parameters come from :class:`~wind_fmu.parameters.WindParameters`; outputs follo
 
 from __future__ import annotations
 
-from crane_cosim_fmi.table import Var, input_, output, parameter
+from crane_cosim_fmi.table import Var, input_, output, parameter_vars
 
 from .model import DEFAULT_HEAD_HEIGHT, DEFAULT_PAYLOAD_HEIGHT, OUTPUT_NAMES
 from .parameters import WindParameters, parameter_info
 
-__all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "params_from_values"]
+__all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "params_from_values",
+           "HEIGHTS", "OUTPUT_VALUES"]
 
-_DISPLAY = {"rad": "deg"}
-
-PARAMETERS: list[Var] = [
-    parameter(i.fmu_name, getattr(WindParameters(), i.name), i.unit,
-              f"{i.description} [{i.source}]", type="Integer" if i.integer else "Real",
-              display=_DISPLAY.get(i.unit))
-    for i in parameter_info()
-]
+PARAMETERS: list[Var] = parameter_vars(parameter_info())
 
 INPUTS: list[Var] = [
     input_("head.height", DEFAULT_HEAD_HEIGHT, "m", "height of the boom head above the "
@@ -41,6 +35,10 @@ OUTPUTS: list[Var] = [output(n, *_OUT[n]) for n in OUTPUT_NAMES]
 
 VARIABLES: list[Var] = PARAMETERS + INPUTS + OUTPUTS
 VR: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
+
+#: named slices of the value list: the probe heights, the outputs
+HEIGHTS = slice(VR["head.height"], VR["payload.height"] + 1)
+OUTPUT_VALUES = slice(VR[OUTPUTS[0].name], VR[OUTPUTS[-1].name] + 1)
 
 
 def params_from_values(values) -> WindParameters:

@@ -122,14 +122,13 @@ No FMI import here: the FMU slave (:mod:`wind_fmu.wind_slave`) wraps this module
 from __future__ import annotations
 
 import math
-import struct
-from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
 
-from .noise import (BLOCK_BITS, STREAM_COMMON, STREAM_PAYLOAD, normal_block,
-                    stream_key)
+from crane_cosim_fmi.component import Refusal
+
+from .noise import BLOCK_BITS, STREAM_COMMON, STREAM_PAYLOAD, normal_block, stream_key
 from .parameters import WindParameters
 
 __all__ = [
@@ -248,13 +247,9 @@ def wind_pressure(speed, air_density: float = GBT3811_AIR_DENSITY):
 
 
 # ------------------------------------------------------------------------ state
-_STATE_FORMAT = "<4sqq7d"
-_STATE_MAGIC = b"WND1"
-
-
-@dataclass(frozen=True)
-class WindState:
-    """Everything that evolves in a :class:`WindModel` (76 bytes serialized).
+class WindState(NamedTuple):
+    """Everything that evolves in a :class:`WindModel`: a plain tuple of numbers (the
+    project's component contract; the FMU packs it as JSON, bit for bit).
 
     ``grid_index`` is the grid point m reached (-1: not started); ``head_y0``,
     ``head_y1`` (``payload_...``) are the standardised OU values at t_m and
@@ -272,23 +267,6 @@ class WindState:
     head_height: float
     payload_height: float
     time: float
-
-    def to_bytes(self) -> bytes:
-        return struct.pack(_STATE_FORMAT, _STATE_MAGIC, self.seed, self.grid_index,
-                           self.head_y0, self.head_y1, self.payload_y0,
-                           self.payload_y1, self.head_height, self.payload_height,
-                           self.time)
-
-    @classmethod
-    def from_bytes(cls, data: bytes) -> "WindState":
-        size = struct.calcsize(_STATE_FORMAT)
-        if len(data) != size:
-            raise ValueError(f"wind state must be {size} bytes, got {len(data)}")
-        magic, *values = struct.unpack(_STATE_FORMAT, bytes(data))
-        if magic != _STATE_MAGIC:
-            raise ValueError(f"not a wind state: magic {magic!r}, expected "
-                             f"{_STATE_MAGIC!r}")
-        return cls(*values)
 
 
 # ------------------------------------------------------------------------ model
@@ -309,7 +287,7 @@ class WindModel:
     def __init__(self, params: WindParameters | None = None,
                  head_height: float = DEFAULT_HEAD_HEIGHT,
                  payload_height: float = DEFAULT_PAYLOAD_HEIGHT) -> None:
-        p = (WindParameters() if params is None else params).validate()
+        p = (WindParameters() if params is None else params).check()
         self.params = p
         self._seed = int(p.seed)
         self._dt = float(p.grid_step)
@@ -356,7 +334,7 @@ class WindModel:
             except ValueError as exc:
                 problems.append(str(exc))
         if problems:
-            raise ValueError("invalid wind probe height: " + "; ".join(problems))
+            raise Refusal("invalid wind probe height: " + "; ".join(problems))
         zh_in, zp_in = values
         zh, zp = max(zh_in, self._zmin), max(zp_in, self._zmin)
         mh, mp = self._mean_at(zh), self._mean_at(zp)
@@ -510,13 +488,13 @@ class WindModel:
         try:
             tf = float(t)
         except (TypeError, ValueError):
-            raise ValueError(f"time t = {t!r} s is not a number") from None
+            raise Refusal(f"time t = {t!r} s is not a number") from None
         if not math.isfinite(tf):
-            raise ValueError(f"time t = {tf!r} s is not a finite number")
+            raise Refusal(f"time t = {tf!r} s is not a finite number")
         if tf < 0.0:
-            raise ValueError(f"time t = {tf!r} s must be >= 0 (the turbulence grid "
+            raise Refusal(f"time t = {tf!r} s must be >= 0 (the turbulence grid "
                              f"starts at t = 0)")
-        raise ValueError(f"time t = {tf!r} s is before the grid point t = "
+        raise Refusal(f"time t = {tf!r} s is before the grid point t = "
                          f"{self._n * self._dt!r} s already reached; the wind cannot "
                          f"go back in time: restore a saved state or reset()")
 
@@ -553,10 +531,14 @@ class WindModel:
         return WindState(self._seed, self._n, self._yh0, self._yh1, self._yp0,
                          self._yp1, self._zh_in, self._zp_in, self._t)
 
-    def set_state(self, state: WindState) -> None:
-        """Restore a state from :meth:`get_state`; later outputs are bitwise equal."""
-        if not isinstance(state, WindState):
-            raise ValueError(f"expected a WindState, got {type(state).__name__}")
+    def set_state(self, state: Sequence) -> None:
+        """Restore a state from :meth:`get_state` (or the same nine numbers, e.g. read back
+        from JSON); later outputs are bitwise equal."""
+        try:
+            state = WindState(*state)
+        except TypeError:
+            raise ValueError(f"a wind state is {len(WindState._fields)} numbers "
+                             f"{WindState._fields}, got {state!r}") from None
         if state.seed != self._seed:
             raise ValueError(f"wind state of seed {state.seed} cannot be restored into "
                              f"a model of seed {self._seed}")

@@ -1,25 +1,24 @@
 """Parameters of the wind model (docs/model.md sections 9-10).
 
-All values are SI: m, s, m/s, rad, and dimensionless numbers.  Each field of
-:class:`WindParameters` carries in its ``metadata`` the FMU variable name (a
-product contract of Wind.fmu, ``None`` for the
-library-only fields), the unit, a description, the valid range and the
-provenance ("paper ...", or "assumed: why").
+All values are SI: m, s, m/s, rad, and dimensionless numbers. :class:`WindParameters`
+follows the project's component contract (:mod:`crane_cosim_fmi.component`, the same as the
+crane's): each field is described by a :class:`~crane_cosim_fmi.component.ParameterInfo`
+(the FMU variable name, a product contract of Wind.fmu, the unit, a description, the valid
+range and the provenance: "paper ...", or "assumed: why").
 
-Constructing a :class:`WindParameters` does not check anything, so that a
-wrapper can build one from whatever an importer set; :meth:`WindParameters.validate`
-checks every field at once and raises one ``ValueError`` that names every bad
-field with its value.  :class:`wind_fmu.model.WindModel` validates its
-parameters on construction.
+Constructing a :class:`WindParameters` does not check anything, so that a wrapper can build
+one from whatever an importer set; ``problems()`` lists every bad field with its value and
+``check()`` raises one :class:`~crane_cosim_fmi.component.ParameterError` (a ``ValueError``)
+naming them all. :class:`wind_fmu.model.WindModel` checks its parameters on construction.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import operator
-from dataclasses import dataclass, field
-from typing import Any, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from crane_cosim_fmi.component import ParameterInfo, ParameterSet, parameter
 
 __all__ = [
     "WindParameters",
@@ -41,42 +40,15 @@ PAPER_ONSET_TIME = 100.0
 SEED_MAX = 2**31 - 1
 
 
-@dataclass(frozen=True)
-class ParameterInfo:
-    """Description of one parameter: FMU name, unit, range and provenance.
-
-    The range is ``[low, high]``; ``low_open``/``high_open`` make an end open.
-    ``None`` as an end means unbounded on that side.
-    """
-
-    name: str
-    fmu_name: str | None
-    unit: str
-    description: str
-    low: float | None
-    high: float | None
-    low_open: bool
-    high_open: bool
-    source: str
-    integer: bool = False
-
-    def range_text(self) -> str:
-        lo = "-inf" if self.low is None else f"{self.low:g}"
-        hi = "inf" if self.high is None else f"{self.high:g}"
-        left = "(" if (self.low_open or self.low is None) else "["
-        right = ")" if (self.high_open or self.high is None) else "]"
-        return f"{left}{lo}, {hi}{right}"
-
-
-def _p(default, *, fmu, unit, desc, low=None, high=None, low_open=False,
-       high_open=False, source, integer=False):
-    return field(default=default, metadata=dict(
-        fmu_name=fmu, unit=unit, description=desc, low=low, high=high,
-        low_open=low_open, high_open=high_open, source=source, integer=integer))
+def _p(default, *, fmu, unit, desc, source, low=None, high=None, low_open=False,
+       high_open=False, integer=False):
+    return parameter(default, fmu, unit, desc, source, low=low, high=high,
+                     low_open=low_open, high_open=high_open, integer=integer,
+                     display="deg" if unit == "rad" else None)
 
 
 @dataclass(frozen=True)
-class WindParameters:
+class WindParameters(ParameterSet):
     """Frozen parameter set of the wind model; SI units throughout.
 
     Defaults give **no wind** (``mean_speed = 0``), the FMU's default; every
@@ -155,74 +127,9 @@ class WindParameters:
         """The paper's wind case: 9.35 m/s toward 30 deg, step on at 100 s."""
         return cls(**{"mean_speed": PAPER_MEAN_SPEED, **changes})
 
-    @classmethod
-    def from_fmu_values(cls, values: Mapping[str, Any]) -> "WindParameters":
-        """Build from FMU variable names (``"mean.speed"`` ...) or field names."""
-        by_fmu = {i.fmu_name: i.name for i in parameter_info() if i.fmu_name}
-        names = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {}
-        for key, value in values.items():
-            name = by_fmu.get(key, key)
-            if name not in names:
-                raise ValueError(f"unknown wind parameter {key!r}")
-            kwargs[name] = value
-        return cls(**kwargs)
-
-    def replace(self, **changes: Any) -> "WindParameters":
-        return dataclasses.replace(self, **changes)
-
-    def problems(self) -> list[str]:
-        """Every problem of this parameter set, one message each (empty if valid)."""
-        out = []
-        for info in parameter_info():
-            value = getattr(self, info.name)
-            label = info.name if info.fmu_name in (None, info.name) else \
-                f"{info.name} ({info.fmu_name})"
-            if info.integer:
-                if isinstance(value, bool):
-                    out.append(f"{label} = {value!r} must be an integer, not a bool")
-                    continue
-                try:
-                    v = operator.index(value)
-                except TypeError:
-                    out.append(f"{label} = {value!r} must be an integer")
-                    continue
-            else:
-                try:
-                    v = float(value)
-                except (TypeError, ValueError):
-                    out.append(f"{label} = {value!r} is not a number")
-                    continue
-                if not math.isfinite(v):
-                    out.append(f"{label} = {v!r} is not a finite number")
-                    continue
-            bad = ((info.low is not None and (v < info.low or (info.low_open and v == info.low)))
-                   or (info.high is not None and (v > info.high or (info.high_open and v == info.high))))
-            if bad:
-                out.append(f"{label} = {v!r} {info.unit} is outside the valid range "
-                           f"{info.range_text()}")
-        return out
-
-    def validate(self) -> "WindParameters":
-        """Raise ``ValueError`` listing every invalid field (name and value).
-
-        Returns ``self`` when valid, so ``WindParameters(...).validate()`` chains.
-        """
-        problems = self.problems()
-        if problems:
-            raise ValueError("invalid wind parameters: " + "; ".join(problems))
-        return self
+    KIND = "wind"
 
 
 def parameter_info() -> tuple[ParameterInfo, ...]:
     """One :class:`ParameterInfo` per field of :class:`WindParameters`, in order."""
-    return _INFO
-
-
-_INFO = tuple(
-    ParameterInfo(name=f.name, fmu_name=f.metadata["fmu_name"], unit=f.metadata["unit"],
-                  description=f.metadata["description"], low=f.metadata["low"],
-                  high=f.metadata["high"], low_open=f.metadata["low_open"],
-                  high_open=f.metadata["high_open"], source=f.metadata["source"],
-                  integer=f.metadata["integer"])
-    for f in dataclasses.fields(WindParameters))
+    return WindParameters.info()
