@@ -15,4 +15,4 @@ first copy imported serves all of them, so its interface is versioned
 #: the crane-cosim release (one source: pyproject.toml reads it, the FMUs carry it)
 __version__ = "0.2.0"
 
-SUPPORT_VERSION = 1
+SUPPORT_VERSION = 2

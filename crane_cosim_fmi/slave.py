@@ -189,7 +189,7 @@ class TableSlave(Fmi2Slave):
     binary, which takes any false value as a refusal). Nothing raises out of a callback.
     """
 
-    REQUIRED_SUPPORT = 1
+    REQUIRED_SUPPORT = 2
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
