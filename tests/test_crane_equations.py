@@ -3,10 +3,8 @@ Lagrange system, the mass matrix, integrator convergence, parameter validation."
 
 import math
 
-import lagrange_reference as ref
 import numpy as np
 import pytest
-from crane_helpers import UNDAMPED, accelerations, perturbed_start, random_state
 
 from crane_fmu import (
     PAPER,
@@ -22,6 +20,9 @@ from crane_fmu import (
     simulate_reference,
     state_problem,
 )
+
+import lagrange_reference as ref
+from crane_helpers import UNDAMPED, accelerations, perturbed_start, random_state
 
 FREE = [2, 3, 4, 6, 7, 8]        # ux, uy, uz, delta, tx, ty in q
 DRIVEN = [0, 1, 5]               # alpha, beta, l

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from crane_helpers import UNDAMPED, held_inputs, perturbed_start, zero_crossings
 
 from crane_fmu import (
     PAPER,
@@ -18,6 +17,8 @@ from crane_fmu import (
     simulate_reference,
     static_equilibrium,
 )
+
+from crane_helpers import UNDAMPED, held_inputs, perturbed_start, zero_crossings
 
 
 def total_energy(t, X, inputs, c):

@@ -23,9 +23,10 @@ import subprocess
 import sys
 
 import pytest
-from fmu_host import ROOT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from fmu_host import ROOT
 
 OK, DISCARD, ERROR = 0, 2, 3
 TIMEOUT = 60.0

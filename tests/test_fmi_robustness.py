@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
+
 from fmu_host import ROOT
 from test_fmu_hosts import C_CASES, C_ENV, run_c_host
 from test_native_layer import host  # noqa: F401  (fixture: the compiled C host)

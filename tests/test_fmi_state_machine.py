@@ -10,6 +10,7 @@ import math
 
 import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated
+
 from fmu_host import Slave
 
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3

@@ -22,6 +22,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
+
 from fmu_host import Slave
 
 NS = 1_000_000_000            # libcosim time unit: integer nanoseconds

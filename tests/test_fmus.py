@@ -14,7 +14,6 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from fmu_host import Slave
 
 from crane_fmu import (
     PAPER,
@@ -27,6 +26,8 @@ from crane_fmu import (
     static_equilibrium,
 )
 from wind_fmu import WindModel, WindParameters
+
+from fmu_host import Slave
 
 CONTRACT = {
     "Crane": {

@@ -27,6 +27,7 @@ from types import SimpleNamespace
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
+
 from fmu_host import ROOT, Slave
 from test_fmu_hosts import C_CASES, C_ENV, H, compile_c_host, fmpy_reference, run_c_host
 

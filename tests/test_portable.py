@@ -28,7 +28,6 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -347,7 +346,8 @@ _NUMPY_PROBE = textwrap.dedent("""
         _fields_ = [("logger", LOG), ("alloc", ctypes.c_void_p), ("free", ctypes.c_void_p),
                     ("step", ctypes.c_void_p), ("env", ctypes.c_void_p)]
     libc = ctypes.CDLL(None)
-    cb = CB(logger, ctypes.cast(libc.calloc, ctypes.c_void_p), ctypes.cast(libc.free, ctypes.c_void_p), None, None)
+    cb = CB(logger, ctypes.cast(libc.calloc, ctypes.c_void_p),
+            ctypes.cast(libc.free, ctypes.c_void_p), None, None)
     lib.fmi2Instantiate.restype = ctypes.c_void_p
     c = lib.fmi2Instantiate(b"probe", 1, guid.encode(), f"file://{d}/resources".encode(),
                             ctypes.byref(cb), 0, 0)
@@ -357,7 +357,8 @@ _NUMPY_PROBE = textwrap.dedent("""
         vr = (ctypes.c_uint * len(pairs))(*[p[0] for p in pairs])
         v = (ctypes.c_double * len(pairs))(*[p[1] for p in pairs])
         return vr, len(pairs), v
-    assert lib.fmi2SetupExperiment(c, 0, ctypes.c_double(0), ctypes.c_double(0), 0, ctypes.c_double(0)) == 0
+    assert lib.fmi2SetupExperiment(c, 0, ctypes.c_double(0), ctypes.c_double(0), 0,
+                                   ctypes.c_double(0)) == 0
     assert lib.fmi2EnterInitializationMode(c) == 0
     assert lib.fmi2SetReal(c, *reals(params)) == 0
     assert lib.fmi2ExitInitializationMode(c) == 0

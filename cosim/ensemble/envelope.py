@@ -2,7 +2,8 @@
 
 A sweep over payload mass x mean wind speed (x mean wind direction, optional) with ``N``
 turbulence seeds each, on a lift (default: the ``paper-wind-10t`` crane and rope, the
-payload held, the mean wind on from the start; ``--slew paper1`` slews during it) -> per run the utilisation
+payload held, the mean wind on from the start; ``--slew paper1`` slews during it) -> per run
+the utilisation
 
     u = max(max payload offset / offset limit, peak swing (either plane) / swing limit)
 
