@@ -34,6 +34,29 @@ def build_fmus(out: Path) -> dict[str, Path]:
     return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu", "SSP": out / "CraneWind.ssp"}
 
 
+#: the command line, run as a user would (in a fresh process)
+EXE = [sys.executable, "-m", "cosim.app.cli"]
+
+
+def crane_cosim(*args, check=True, timeout=300):
+    """Run ``crane-cosim ARGS``; with ``check``, it must exit 0."""
+    r = subprocess.run(EXE + [str(a) for a in args], capture_output=True, text=True,
+                       timeout=timeout)
+    if check:
+        assert r.returncode == 0, r.stderr
+    return r
+
+
+def read_record(text: str) -> dict[str, list[str]]:
+    """The ``key=value`` lines of an FMU's runtime record (repeatable keys as lists)."""
+    out: dict[str, list[str]] = {}
+    for line in text.splitlines():
+        if line and not line.startswith("#"):
+            k, _, v = line.partition("=")
+            out.setdefault(k, []).append(v)
+    return out
+
+
 class Slave:
     """An fmpy FMU2Slave with its model description, value references and log."""
 

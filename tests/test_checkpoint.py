@@ -7,21 +7,12 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import time
 import zipfile
 
 import pytest
 
-EXE = [sys.executable, "-m", "cosim.app.cli"]
-
-
-def crane_cosim(*args, check=True):
-    r = subprocess.run(EXE + [str(a) for a in args], capture_output=True, text=True,
-                       timeout=300)
-    if check:
-        assert r.returncode == 0, r.stderr
-    return r
+from fmu_host import EXE, crane_cosim
 
 
 def rows_after(path, t0):

@@ -3,8 +3,6 @@ nothing else; the same schedule and seed give the same bytes; bad schedules are 
 name. Real FMUs through the SSP, the real command in its own process."""
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,16 +10,9 @@ import pytest
 from cosim.engine.observers import read_csv
 from cosim.faults import DropDecision, FaultError, parse_schedule
 
-EXE = [sys.executable, "-m", "cosim.app.cli"]
+from fmu_host import crane_cosim
+
 H = 0.01
-
-
-def crane_cosim(*args, check=True):
-    r = subprocess.run(EXE + [str(a) for a in args], capture_output=True, text=True,
-                       timeout=300)
-    if check:
-        assert r.returncode == 0, r.stderr
-    return r
 
 
 def run_csv(fmus, out, *args, name="run"):

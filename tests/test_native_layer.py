@@ -28,7 +28,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from fmu_host import ROOT, Slave
+from fmu_host import ROOT, Slave, read_record
 from test_fmu_hosts import C_CASES, C_ENV, H, compile_c_host, fmpy_reference, run_c_host
 
 RUNS = 20                       # repetitions the issue asks for
@@ -44,15 +44,6 @@ def pythonfmu_binary(platform: str) -> bytes:
     f = next(f for f in dist.files if f"resources/binaries/{platform}/" in str(f)
              and f.suffix in (".so", ".dll"))
     return Path(dist.locate_file(f)).read_bytes()
-
-
-def read_record(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            k, _, v = line.partition("=")
-            out.setdefault(k, []).append(v)
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -41,7 +41,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmu_host import ROOT
+from fmu_host import ROOT, read_record
 from test_fmu_hosts import C_ENV, compile_c_host
 
 PY = f"{sys.version_info.major}.{sys.version_info.minor}"
@@ -63,15 +63,6 @@ def build_paths() -> list[str]:
     ps = {sys.base_prefix, sys.prefix, str(ROOT)}
     ps |= {str(Path(p).resolve()) for p in list(ps)}
     return sorted(p for p in ps if len(p) > 4)
-
-
-def read_record(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            k, _, v = line.partition("=")
-            out.setdefault(k, []).append(v)
-    return out
 
 
 @pytest.fixture(scope="module")
