@@ -9,6 +9,8 @@
     crane-cosim plot RESULTS.csv [--out DIR]
     crane-cosim build [--out DIR]
     crane-cosim hil [SCENARIO|PARAMETER-SET] [--frame H] [--factor F] [--duration T] ...
+                    [--opcua URL [--opcua-rate HZ] [--opcua-users FILE [--opcua-cert DIR]]
+                    [--insecure]] [--faults FILE] [--checkpoint FILE] [--resume FILE]
     crane-cosim controller [--bench HOST:PORT] [--anti-sway] ...
     crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
     crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
@@ -296,7 +298,22 @@ def _cmd_hil(a) -> int:
         states=_names(a.states) or list(DEFAULT_STATES), command_timeout=a.command_timeout,
         latch=a.latch, max_overruns=a.max_overruns, stats_json=a.stats_json, out=a.out,
         ssp=a.ssp, spin=a.spin, output_interval=a.output_interval, status=not a.quiet,
-        plot=not a.no_plots)
+        plot=not a.no_plots, faults=a.faults, checkpoint=a.checkpoint)
+    if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert
+                            or a.insecure):
+        raise UsageError("--opcua-rate, --opcua-users, --opcua-cert and --insecure need "
+                         "--opcua URL")
+    if a.opcua is not None:
+        from ..hil.opcua import OpcuaConfig
+
+        opts.opcua = OpcuaConfig(a.opcua, a.opcua_rate, a.opcua_users, a.opcua_cert,
+                                 a.insecure)
+    if a.checkpoint and Path(a.checkpoint).is_dir():
+        raise UsageError(f"--checkpoint {a.checkpoint} is a folder; give a file name")
+    if a.resume and not a.describe:
+        from .checkpoint import Resume
+
+        opts.resume = Resume(a.resume)          # read and verified before anything binds
     if a.describe:
         print(json.dumps(describe_bench(opts), indent=1))
         return 0
@@ -349,6 +366,26 @@ def _add_hil_parsers(sub) -> None:
     h.add_argument("--describe", action="store_true", help="print the UDP layout as JSON")
     h.add_argument("--quiet", action="store_true", help="no live status line")
     h.add_argument("--no-plots", action="store_true", help="no lateness histogram PNG")
+    h.add_argument("--opcua", metavar="URL",
+                   help="also serve the signals over OPC UA, e.g. "
+                        "opc.tcp://127.0.0.1:4840/crane-cosim (needs crane-cosim[hil])")
+    h.add_argument("--opcua-rate", type=float, metavar="HZ",
+                   help="OPC UA value updates per second of wall-clock time (default: every "
+                        "frame)")
+    h.add_argument("--opcua-users", metavar="FILE",
+                   help="users (name:scrypt$...) for a secure endpoint (Basic256Sha256 "
+                        "SignAndEncrypt); required off loopback unless --insecure")
+    h.add_argument("--opcua-cert", metavar="DIR",
+                   help="where the server certificate is kept (generated on first use; "
+                        "default: the users file's folder)")
+    h.add_argument("--insecure", action="store_true",
+                   help="serve OPC UA off loopback without security (anonymous)")
+    h.add_argument("--faults", metavar="FILE",
+                   help="fault schedule (TOML [[fault]] entries; drop acts on the datagrams)")
+    h.add_argument("--checkpoint", metavar="FILE",
+                   help="write a checkpoint to FILE on Ctrl-C/SIGTERM and at the end")
+    h.add_argument("--resume", metavar="FILE", help="continue from the checkpoint FILE (same "
+                   "target, frame, commands, faults)")
     c = sub.add_parser("controller", help="reference controller for the HIL bench")
     c.add_argument("--bench", default=DEFAULT_LISTEN, metavar="HOST:PORT",
                    help="the bench's --listen address")

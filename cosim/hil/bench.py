@@ -64,6 +64,10 @@ class BenchOptions:
     output_interval: float | None = None   # None: every frame
     status: bool = True                    # the live status line
     plot: bool = True
+    opcua: object = None                   # an .opcua.OpcuaConfig (--opcua ...)
+    faults: str | None = None              # fault schedule (TOML)
+    checkpoint: str | None = None          # write a checkpoint here on Ctrl-C/SIGTERM/end
+    resume: object = None                  # a cosim.app.checkpoint.Resume
 
 
 def signal_table(system) -> tuple[dict, set]:
@@ -151,9 +155,9 @@ def describe_bench(opts: BenchOptions) -> dict:
 class _BenchCsv:
     """Observer: the CSV rows with the bench columns and ``wall_clock`` appended."""
 
-    def __init__(self, rec, bench, pacer):
+    def __init__(self, rec, bench, pacer, flags=()):
         self.rec, self.bench, self.pacer = rec, bench, pacer
-        self.extra = [*BENCH_SIGNALS]
+        self.extra = [*BENCH_SIGNALS, *flags]
 
     def start(self, columns):
         self.rec.start([*columns, *self.extra, "wall_clock"])
@@ -204,12 +208,23 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
     out = out or sys.stdout
     err = err or sys.stderr
     _valid_options(opts)
+    if opts.opcua is not None:                # decided before anything binds
+        from .opcua import check_security, require_asyncua
+
+        require_asyncua()
+        check_security(opts.opcua)
+    schedule = None
+    if opts.faults:
+        from ..faults import load_schedule
+
+        schedule = load_schedule(opts.faults)
     sock = _bind(opts.listen, "--listen")
     try:
         dest = None if opts.send == "auto" else parse_address(opts.send, "--send")
         system = load_system(_ssp(opts))
         try:
             table, connected = signal_table(system)
+            faults = _faults(schedule, table, connected) if schedule is not None else None
             check_lists(opts.commands, opts.states, table, connected)
             pset, record = _target(system, opts.target)
             n_every = 1
@@ -226,36 +241,177 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
         with ex:
             initial = [table[n][3] for n in opts.commands]
             return _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err,
-                        CsvRecorder, SlaveError, initial)
+                        CsvRecorder, SlaveError, initial, table, faults, pset)
     finally:
         sock.close()
 
 
+def _faults(schedule, table, connected):
+    """The fault schedule for the bench: its manipulators (``drop`` faults excluded: the
+    bench applies them to its datagrams), the drop decisions per target and the flags;
+    the flags ``fault.<name>`` join the signal table (a state list may name them)."""
+    from ..faults import DropCommandsFault, DropDecision, build_manipulators
+
+    variables = {n: (c, "Real") for n, (c, *_rest) in table.items() if c != "bench"}
+    mans = build_manipulators(schedule, variables, connected, drop_states="skip")
+    drops = {"commands": [], "states": []}
+    for f in schedule:
+        if f.kind == "drop":
+            drops[f.target].append((f, DropDecision(f.params["fraction"], f.params["seed"])))
+    flags = dict(schedule.columns())
+    for name in flags:
+        table[name] = ("bench", "1", "1.0 while the fault is active, else 0.0", 0.0)
+    return {"manipulators": [m for m in mans if not isinstance(m, DropCommandsFault)],
+            "drops": drops, "flags": flags, "schedule": schedule}
+
+
+def _dropper(entries, h):
+    """``drop(t)``: True when a drop fault active at ``t`` loses frame ``round(t / h)``."""
+    if not entries:
+        return None
+
+    def drop(t, _h=None):
+        k = round(t / h)
+        return any(f.active(t) and d.drops(k) for f, d in entries)
+    return drop
+
+
 def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecorder,
-         SlaveError, initial) -> int:
+         SlaveError, initial, table, faults, pset) -> int:
     source = CommandSource(sock, opts.commands, initial)
     wd = Watchdog(source, opts.command_timeout, opts.latch)
     status = {"bench.status": 0.0}
+    flags = faults["flags"] if faults else {}
+    now = {"t": ex.start_time}
 
     def bench_value(name):
         if name == "bench.watchdog":
             return 1.0 if wd.engaged else 0.0
         if name == "bench.status":
             return status["bench.status"]
+        if name == "bench.time":
+            return now["t"]
+        if name in flags:
+            return flags[name](now["t"])
         return float(source.seq)
 
-    sender = StateSender(sock, dest, opts.states, source, bench_value, pacer)
+    sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags)
+    if faults:
+        source.drop = _dropper(faults["drops"]["commands"], opts.frame)
+        sender.drop = _dropper(faults["drops"]["states"], opts.frame)
+    resume = opts.resume
+    gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
     ex.add_manipulator(source)
     ex.add_manipulator(wd)
-    ex.add_observer(sender, sender.columns or [record[0]], 1)   # (bench signals only: any)
+    for m in (faults["manipulators"] if faults else []):
+        ex.add_manipulator(m)
+    ex.add_observer(_Clock(now), [record[0]], 1)
+    ex.add_observer(gate(sender), sender.columns or [record[0]], 1)  # (bench only: any)
     label = f"hil-{opts.target}"
     cols = list(record) + [c for c in opts.commands if c not in record]
     csv_rec = CsvRecorder(Path(opts.out) / f"{label}.csv")
-    ex.add_observer(_BenchCsv(csv_rec, bench_value, pacer), cols, n_every)
+    ex.add_observer(gate(_BenchCsv(csv_rec, bench_value, pacer, list(flags)), csv_rec), cols,
+                    n_every)
+    t_end = ex.start_time + (opts.duration if opts.duration is not None else 1e9 * opts.frame)
+    ckpt = None
+    if opts.checkpoint or resume is not None:
+        from ..app.checkpoint import Checkpointer
+
+        options = {"bench": opts.target, "parameter_set": pset, "frame": opts.frame,
+                   "commands": list(opts.commands), "csv_columns": [*cols, *flags],
+                   "output_interval": n_every * opts.frame}
+        if resume is not None:
+            resume.check(ex, options, t_end)
+        if opts.checkpoint:
+            ckpt = Checkpointer(opts.checkpoint)
+            ckpt.attach(ex, options, csv_rec)
+    server = None
+    if opts.opcua is not None:
+        from .opcua import ALWAYS, OpcuaServer
+
+        names = list(dict.fromkeys([*opts.commands, *opts.states, *ALWAYS]))
+        units = {**{n: (u, d) for n, (c, u, d, *_r) in table.items()},
+                 "bench.time": ("s", "simulation time of the last frame")}
+        signals = [(n, *units[n], n in opts.commands) for n in names]
+        rate = opts.opcua.rate
+        period = 1.0 / rate if rate else opts.frame / opts.factor
+        server = OpcuaServer(opts.opcua, signals, period, out)
+        publisher = server.publisher = _Publisher(server, names, bench_value,
+                                                  set(flags) | {"bench.time"})
+        ex.add_observer(gate(publisher), publisher.columns, 1)
+        server.start()
+        source.feed = server.take_commands
+    try:
+        return _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd,
+                     status, sender, csv_rec, t_end, ckpt, resume, server, faults)
+    finally:
+        if server is not None:
+            server.stop()
+
+
+class _Clock:
+    """Observer (first, every frame): the time of the frame the others are about to see."""
+
+    def __init__(self, now):
+        self.now = now
+
+    def start(self, columns):
+        pass
+
+    def sample(self, t, row):
+        self.now["t"] = t
+
+    def finish(self):
+        pass
+
+
+class _Publisher:
+    """Observer (every frame): the OPC UA snapshot (commands, states, bench nodes) into the
+    server's single-slot mailbox."""
+
+    def __init__(self, server, names, bench, local):
+        from .bridge import BENCH_SIGNALS
+
+        self.server, self.names, self.bench = server, names, bench
+        local = set(local) | set(BENCH_SIGNALS)
+        self.columns = [n for n in names if n not in local]
+        self._fmu = [i for i, n in enumerate(names) if n not in local]
+        self._local = [(i, n) for i, n in enumerate(names) if n in local]
+        self.row = [0.0] * len(names)
+
+    def start(self, columns):
+        pass
+
+    def sample(self, t, values):
+        row = self.row
+        for i, v in zip(self._fmu, values):
+            row[i] = v
+        self.refresh()
+
+    def refresh(self):
+        row, bench = self.row, self.bench
+        for i, n in self._local:
+            row[i] = bench(n)
+        self.server.publish(tuple(row))
+
+    def finish(self):
+        pass
+
+
+def _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd, status,
+          sender, csv_rec, t_end, ckpt, resume, server, faults) -> int:
     host, port = sock.getsockname()
     print(f"hil: listening on {host}:{port}, states to "
           f"{'auto' if dest is None else f'{dest[0]}:{dest[1]}'}; frame {opts.frame:g} s, "
           f"factor {opts.factor:g}; recording {csv_rec.path}", file=out, flush=True)
+    if server is not None:
+        sec = ("Basic256Sha256 SignAndEncrypt, user name/password" if opts.opcua.secure else
+               "no security, anonymous" + (" (--insecure)" if opts.opcua.insecure else ""))
+        print(f"hil: OPC UA on {opts.opcua.url} (namespace {server.ns} = urn:crane-cosim; "
+              f"{sec})", file=out, flush=True)
+    if faults:
+        print(f"hil: faults {', '.join(faults['schedule'].names())} from {opts.faults}",
+              file=out, flush=True)
     wall = {"next": 0}
 
     def status_line(ex_):
@@ -275,18 +431,27 @@ def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecord
     ex.add_step_hook(status_line)
     rc = 0
     message = None
-    t_end = ex.start_time + (opts.duration if opts.duration is not None else 1e9 * opts.frame)
     gc_was = gc.isenabled()
     t_wall = time.perf_counter()
     try:
         ex.initialize()
+        if resume is not None:
+            resume.restore(ex)
+            print(f"hil: resumed from {resume.path} at t = {ex.time:g} s", file=out,
+                  flush=True)
         gc.collect()
         gc.freeze()
         gc.disable()
         ex.simulate_until(t_end)
+        if ckpt is not None:
+            ckpt.final(ex)
+            print(f"checkpoint: {ckpt.path} (t = {ckpt.time:g} s, {ckpt.size / 1024:.1f} "
+                  f"KiB, {ckpt.seconds[-1] * 1e3:.0f} ms)", file=out, flush=True)
     except SlaveError as e:
         status["bench.status"] = 1.0
         sender.send()                        # the last state datagram says: stopped
+        if server is not None:
+            server.publisher.refresh()       # and so does bench.status on OPC UA
         message = (f"STOPPED at t = {e.time:.6g} s by {e.component}: {e.status}: "
                    f"{e.message}")
         rc = 1
@@ -307,7 +472,11 @@ def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecord
         "gc_in_overrun": pacer.gc_in_overrun,
         "lateness": pacer.lateness.summary(), "compute": pacer.compute.summary(),
         "datagrams": {**source.counters(), "sent": sender.sent,
-                      "send_errors": sender.send_errors},
+                      "send_errors": sender.send_errors,
+                      "state_fault_dropped": sender.fault_dropped},
+        "opcua": None if server is None else {"command_writes": server.writes,
+                                              "refused_writes": server.refused,
+                                              "updates": server.updates},
         "watchdog": {"engaged": wd.engaged, "trips": wd.trips, "latched": wd.latched},
         "status": int(status["bench.status"]), "csv": str(csv_rec.path) if csv_rec.rows
         else None, "exit": rc}

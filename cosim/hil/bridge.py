@@ -155,6 +155,14 @@ class CommandSource:
         self.applied = 0
         self.dropped = dict.fromkeys(DROP_REASONS, 0)
         self.received_wall_ns = 0
+        #: the bench's wiring (issue 14): ``drop(t, h)`` True loses this frame's datagrams
+        #: (a ``drop`` fault on commands); ``feed()`` gives ``{name: value}`` of other
+        #: command writes (OPC UA) or None -- they count for the watchdog like datagrams
+        self.drop = None
+        self.feed = None
+        self.fault_dropped = 0
+        self.fed = 0
+        self._index = {n: i for i, n in enumerate(self.names)}
 
     def inputs(self):
         return list(self._pairs)
@@ -188,14 +196,36 @@ class CommandSource:
             self.received_wall_ns = time.time_ns()
         return new
 
+    def discard(self) -> None:
+        """Drain the socket, losing every datagram (counted in ``fault_dropped``)."""
+        while True:
+            try:
+                self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue
+            self.fault_dropped += 1
+
     def values(self, t, h):
-        if self.poll():
+        if self.drop is not None and self.drop(t, h):
+            self.discard()
+        elif self.poll():
             self.last_time = t
+        if self.feed is not None:
+            got = self.feed()
+            if got:
+                for name, v in got.items():
+                    self.current[self._index[name]] = v
+                self.fed += len(got)
+                self.have_command = True
+                self.last_time = t
         return self.current
 
     def counters(self) -> dict:
         return {"received": self.received, "applied": self.applied,
-                "dropped": dict(self.dropped), "dropped_total": sum(self.dropped.values())}
+                "dropped": dict(self.dropped), "dropped_total": sum(self.dropped.values()),
+                "fault_dropped": self.fault_dropped, "opcua_writes": self.fed}
 
 
 class StateSender:
@@ -207,13 +237,16 @@ class StateSender:
     """
 
     def __init__(self, sock: socket.socket, dest, names: Sequence[str], source: CommandSource,
-                 bench, pacer):
+                 bench, pacer, local=()):
         self.sock = sock
         self.dest = dest
         self.names = list(names)
-        self.columns = [n for n in self.names if n not in BENCH_SIGNALS]
-        self._fmu_idx = [i for i, n in enumerate(self.names) if n not in BENCH_SIGNALS]
-        self._bench_idx = [(i, n) for i, n in enumerate(self.names) if n in BENCH_SIGNALS]
+        local = set(BENCH_SIGNALS) | set(local)   # names ``bench`` gives (e.g. fault flags)
+        self.columns = [n for n in self.names if n not in local]
+        self._fmu_idx = [i for i, n in enumerate(self.names) if n not in local]
+        self._bench_idx = [(i, n) for i, n in enumerate(self.names) if n in local]
+        self.drop = None                      # drop(t) True: this frame's datagram is lost
+        self.fault_dropped = 0
         self.row = [0.0] * len(self.names)
         self.source = source
         self.bench = bench
@@ -233,6 +266,9 @@ class StateSender:
         row = self.row
         for i, v in zip(self._fmu_idx, values):
             row[i] = v
+        if self.drop is not None and self.drop(t):
+            self.fault_dropped += 1
+            return
         self.send()
 
     def send(self):
