@@ -1,0 +1,278 @@
+"""The HIL bench's OPC UA server (issue 14) with a real asyncua client on 127.0.0.1.
+
+Every bench is a `crane-cosim hil` process at factor 4 on ephemeral ports, with a timeout
+and killed in ``finally``; no wall-clock assertions (bounds in simulation frames from the
+CSV, or bounded waits that only fail when nothing ever happens).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+asyncua = pytest.importorskip("asyncua")
+from asyncua import Client, ua  # noqa: E402
+
+from cosim.engine.observers import read_csv  # noqa: E402
+from cosim.hil import opcua  # noqa: E402
+
+EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+
+
+@pytest.fixture(scope="module")
+def ssp(fmus):
+    return str(fmus["SSP"])
+
+
+def free_tcp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class OpcuaBench:
+    """A `crane-cosim hil --opcua` process; :attr:`url` once the server is up."""
+
+    def __init__(self, ssp, out, *args, timeout=90):
+        self.out = Path(out)
+        for _attempt in range(3):                 # (a port taken between probe and bind)
+            self.url = f"opc.tcp://127.0.0.1:{free_tcp_port()}/crane-cosim"
+            self.p = subprocess.Popen(
+                [*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out", str(out),
+                 "--stats-json", str(self.out / "stats.json"), "--factor", "4", "--quiet",
+                 "--no-plots", "--opcua", self.url, *args],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.timeout = timeout
+            lines = []
+            for _ in range(4):
+                lines.append(self.p.stdout.readline())
+                if "OPC UA on" in lines[-1] or not lines[-1]:
+                    break
+            if any("OPC UA on" in ln for ln in lines):
+                self.lines = lines
+                return
+            self.kill()
+            err = self.p.stderr.read()
+            if "cannot start" not in err:
+                break
+        raise AssertionError(f"bench did not start: {lines!r} {err}")
+
+    def wait(self):
+        out, err = self.p.communicate(timeout=self.timeout)
+        self.stdout, self.stderr = out, err
+        return self.p.returncode
+
+    def stats(self):
+        return json.loads((self.out / "stats.json").read_text())
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(timeout=10)
+
+
+def run_client(coro, timeout=60):
+    return asyncio.run(asyncio.wait_for(coro, timeout))
+
+
+def test_units_and_unit_ids():
+    # OPC UA Part 8: the UNECE code's characters packed into the UnitId
+    assert opcua.unit_id("MTR") == (ord("M") << 16) | (ord("T") << 8) | ord("R")
+    assert opcua.unit_id("2A") == (ord("2") << 8) | ord("A")
+    assert {opcua.UNECE[u] for u in ("m", "s", "rad", "rad/s", "N", "m/s", "kg", "N.m")} == {
+        "MTR", "SEC", "C81", "2A", "NEW", "MTS", "KGM", "NU"}
+
+
+def test_read_write_refuse_and_subscribe(ssp, tmp_path):
+    """A client reads swing.x and sees it change, writes the slew command and the slew rate
+    follows (the watchdog fed by OPC UA writes alone), a write to a state is refused with
+    BadNotWritable, and a 50 ms subscription to the states delivers changes."""
+    bench = OpcuaBench(ssp, tmp_path, "--duration", "400", "--command-timeout", "2")
+    RATE = 0.03
+
+    async def session():
+        async with Client(bench.url, timeout=10) as c:
+            assert await c.get_namespace_index("urn:crane-cosim") == 2
+            swing = c.get_node("ns=2;s=crane.payload.swing.x")
+            rate = c.get_node("ns=2;s=crane.slew.rate")
+            cmd = c.get_node("ns=2;s=crane.slew.rate.cmd")
+            t_node = c.get_node("ns=2;s=bench.time")
+            wd = c.get_node("ns=2;s=bench.watchdog")
+            # metadata: description and EngineeringUnits (UNECE)
+            assert "swing" in (await swing.read_description()).Text
+            eu = await (await swing.get_child("0:EngineeringUnits")).read_value()
+            assert eu.UnitId == opcua.unit_id("C81") and eu.DisplayName.Text == "rad"
+            eu = await (await rate.get_child("0:EngineeringUnits")).read_value()
+            assert eu.UnitId == opcua.unit_id("2A")
+            assert await wd.read_value() == 1.0                   # no command yet
+            # a write to a state node: BadNotWritable, the value untouched
+            with pytest.raises(ua.UaStatusCodeError) as e:
+                await rate.write_value(ua.DataValue(ua.Variant(1.0, ua.VariantType.Double)))
+            assert e.value.code == ua.StatusCodes.BadNotWritable
+            with pytest.raises(ua.UaStatusCodeError) as e:
+                await wd.write_value(ua.DataValue(ua.Variant(0.0, ua.VariantType.Double)))
+            assert e.value.code == ua.StatusCodes.BadNotWritable
+            # a non-finite command: refused, never reaches the FMU
+            with pytest.raises(ua.UaStatusCodeError) as e:
+                await cmd.write_value(ua.DataValue(ua.Variant(float("nan"),
+                                                              ua.VariantType.Double)))
+            assert e.value.code == ua.StatusCodes.BadOutOfRange
+            # subscription at 50 ms to every state
+            got = []
+
+            class Handler:
+                def datachange_notification(self, node, val, data):
+                    got.append((node.nodeid.Identifier, val))
+
+            sub = await c.create_subscription(50, Handler())
+            states = ["crane.slew.angle", "crane.slew.rate", "crane.payload.swing.x",
+                      "crane.payload.swing.y", "bench.time"]
+            await sub.subscribe_data_change([c.get_node(f"ns=2;s={n}") for n in states])
+            t_write = await t_node.read_value()
+            swings, rates = [], []
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                await cmd.write_value(ua.DataValue(ua.Variant(RATE, ua.VariantType.Double)))
+                swings.append(await swing.read_value())
+                rates.append(await rate.read_value())
+                if (len(set(swings)) > 3 and rates[-1] == pytest.approx(RATE, rel=1e-6)
+                        and len({n for n, _ in got}) == len(states)):
+                    break
+                await asyncio.sleep(0.05)
+            assert await wd.read_value() == 0.0                   # fed by OPC UA writes
+            t_seen = await t_node.read_value()
+            await sub.delete()
+            return t_write, t_seen, swings, rates, got
+
+    try:
+        t_write, t_seen, swings, rates, got = run_client(session())
+        assert len(set(swings)) > 3, swings[:20]                   # swing.x changes
+        assert rates[-1] == pytest.approx(RATE, rel=1e-6)          # the slew rate followed
+        assert t_seen > t_write
+        names = {n for n, _ in got}
+        assert "crane.payload.swing.x" in names and "bench.time" in names
+        times = [v for n, v in got if n == "bench.time"]
+        assert len(times) >= 3 and times == sorted(times)
+        bench.p.send_signal(signal.SIGINT)               # done: end the run (exit 130)
+        assert bench.wait() == 130, bench.stderr
+    finally:
+        bench.kill()
+    st = bench.stats()
+    assert st["opcua"]["command_writes"] >= 3 and st["opcua"]["refused_writes"] == 3
+    assert st["datagrams"]["opcua_writes"] >= 1
+    # in the CSV: the first frame with the command in force, and the rate moving within a
+    # few frames of it (the drive's own ramp)
+    d = read_csv(tmp_path / "hil-paper-slew-50t.csv")
+    cmd = d["crane.slew.rate.cmd"]
+    assert set(np.unique(cmd)) <= {0.0, RATE}
+    k = int(np.argmax(cmd == RATE))
+    assert cmd[k] == RATE
+    moved = np.nonzero(np.abs(d["crane.slew.rate"][k:]) > 0)[0]
+    assert moved.size and moved[0] <= 3, moved[:5]
+
+
+def _refused(ssp, tmp_path, *args, env=None, prefix=None):
+    r = subprocess.run([*(prefix or EXE), "hil", "--ssp", ssp, "--listen", "127.0.0.1:0",
+                        "--duration", "1", "--out", str(tmp_path), *args], capture_output=True,
+                       text=True, timeout=60, env=env)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert len(lines) == 1 and lines[0].startswith("crane-cosim: "), r.stderr
+    assert "hil: listening" not in r.stdout                     # nothing was bound
+    assert not list(tmp_path.glob("*.csv"))
+    return lines[0]
+
+
+@pytest.mark.parametrize("host", ["192.0.2.1", "crane-bench.invalid", "0.0.0.0"])
+def test_non_loopback_without_security_refused_before_binding(ssp, tmp_path, host):
+    # (the refusal comes before anything binds: no address but loopback is ever bound here;
+    # 192.0.2.1 is TEST-NET-1, which this machine does not have anyway)
+    msg = _refused(ssp, tmp_path, "--opcua", f"opc.tcp://{host}:4840/crane-cosim")
+    assert "not loopback" in msg and "--insecure" in msg and "--opcua-users" in msg
+
+
+def test_security_decision_in_process(tmp_path):
+    """check_security binds nothing: --insecure and a users file both pass off loopback."""
+    cfg = opcua.check_security(opcua.OpcuaConfig("opc.tcp://192.0.2.1:4840/x", insecure=True))
+    assert not cfg.secure
+    users = tmp_path / "users"
+    users.write_text(f"# bench users\nop:{opcua.hash_password('s3cret')}\n")
+    cfg = opcua.check_security(opcua.OpcuaConfig("opc.tcp://192.0.2.1:4840/x",
+                                                 users=str(users)))
+    assert cfg.secure and cfg.cert_dir == str(tmp_path.resolve())
+    assert opcua.verify_password("s3cret", cfg.users["op"])
+    assert not opcua.verify_password("wrong", cfg.users["op"])
+    assert "scrypt$" in users.read_text() and "s3cret" not in users.read_text()
+    for bad in ("ftp://127.0.0.1:1/x", "opc.tcp://127.0.0.1/x"):
+        with pytest.raises(ValueError):
+            opcua.OpcuaConfig(bad)
+    with pytest.raises(ValueError, match="no users"):
+        (tmp_path / "empty").write_text("# none\n")
+        opcua.check_security(opcua.OpcuaConfig("opc.tcp://127.0.0.1:1/x",
+                                               users=str(tmp_path / "empty")))
+
+
+def test_missing_asyncua_one_line(ssp, tmp_path):
+    prefix = [sys.executable, "-c", "import sys; sys.modules['asyncua'] = None; "
+              "from cosim.app.cli import entry; entry()"]
+    msg = _refused(ssp, tmp_path, "--opcua", "opc.tcp://127.0.0.1:4840/crane-cosim",
+                   prefix=prefix)
+    assert "crane-cosim[hil]" in msg
+
+
+def test_secure_endpoint_on_loopback(ssp, tmp_path):
+    """With --opcua-users the server has a certificate (generated, stored, fingerprint
+    printed), offers Basic256Sha256 SignAndEncrypt only and checks passwords."""
+    from asyncua.crypto import cert_gen
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    users = tmp_path / "users"
+    users.write_text(f"op:{opcua.hash_password('s3cret')}\n")
+    key = cert_gen.generate_private_key()
+    cert = cert_gen.generate_self_signed_app_certificate(
+        key, "test client", {}, [x509.UniformResourceIdentifier("urn:crane-cosim:test")],
+        extended=[ExtendedKeyUsageOID.CLIENT_AUTH])
+    (tmp_path / "c.der").write_bytes(cert.public_bytes(serialization.Encoding.DER))
+    (tmp_path / "c.pem").write_bytes(cert_gen.dump_private_key_as_pem(key))
+    bench = OpcuaBench(ssp, tmp_path, "--opcua-users", str(users), "--opcua-cert",
+                       str(tmp_path / "pki"))
+    sec = f"Basic256Sha256,SignAndEncrypt,{tmp_path / 'c.der'},{tmp_path / 'c.pem'}"
+
+    async def connect(user, password, security=True):
+        c = Client(bench.url, timeout=10)
+        c.application_uri = "urn:crane-cosim:test"
+        if security:
+            await c.set_security_string(sec)
+        c.set_user(user)
+        c.set_password(password)
+        async with c:
+            return await c.get_node("ns=2;s=bench.time").read_value()
+
+    try:
+        assert any("fingerprint" in ln and "(generated)" in ln for ln in bench.lines)
+        assert (tmp_path / "pki" / "crane-cosim-opcua.der").is_file()
+        assert (tmp_path / "pki" / "crane-cosim-opcua.key.pem").stat().st_mode & 0o077 == 0
+        t = run_client(connect("op", "s3cret"))
+        assert t >= 0.0
+        for user, pw, security in (("op", "wrong", True), ("nobody", "s3cret", True),
+                                   ("op", "s3cret", False)):
+            with pytest.raises(Exception):           # noqa: B017 - refused, however asyncua says it
+                run_client(connect(user, pw, security), timeout=30)
+    finally:
+        bench.kill()
+    fp = re.search(r"fingerprint ([0-9A-F:]+)", "".join(bench.lines)).group(1)
+    assert len(fp) == 95                                      # 32 bytes as hex pairs
