@@ -6,7 +6,11 @@ mode on the same FMUs and frame (`CosimExecution.real_time_simulation_enabled`,
 `step(); timer.sleep()`, not a single `step()` call -- and each step time-stamped when its
 clock is first seen to advance; its lateness is that time minus `T0 + k h`).
 
-    python bench/hil.py [--seconds 60] [--frames 0.01,0.001]
+With ``--opcua`` it also runs the bench at a 10 ms frame with an OPC UA server twice (issue
+14): without a client, and with an asyncua client (in another process) subscribed to every
+state at 50 ms, and prints the lateness of both beside the run without a server.
+
+    python bench/hil.py [--seconds 60] [--frames 0.01,0.001] [--opcua] [--only-opcua]
 """
 
 from __future__ import annotations
@@ -60,6 +64,75 @@ def ours(ssp, frame, seconds, out):
     return json.loads(bj.read_text()), json.loads(cj.read_text())
 
 
+OPCUA_CLIENT = r"""
+import asyncio, logging, sys
+from asyncua import Client
+logging.getLogger("asyncua").setLevel(logging.ERROR)
+async def main(url, names, seconds):
+    n = [0]
+    class H:
+        def datachange_notification(self, node, val, data):
+            n[0] += 1
+    for _ in range(100):
+        try:
+            async with Client(url, timeout=10) as c:
+                sub = await c.create_subscription(50, H())
+                await sub.subscribe_data_change([c.get_node(f"ns=2;s={x}") for x in names])
+                await asyncio.sleep(seconds)
+                print(n[0])
+                return
+        except (OSError, asyncio.TimeoutError):
+            await asyncio.sleep(0.1)
+asyncio.run(main(sys.argv[1], sys.argv[2].split(","), float(sys.argv[3])))
+"""
+
+
+def with_opcua(ssp, seconds, out, client):
+    """The bench (10 ms frame, controller attached) with ``--opcua``; ``client``: an asyncua
+    client subscribed to every state at 50 ms during the run."""
+    import socket as so
+
+    s = so.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    url = f"opc.tcp://127.0.0.1:{port}/crane-cosim"
+    port_udp = free_port()
+    bj = out / f"bench-opcua-{client}.json"
+    ctl = subprocess.Popen([*EXE, "controller", "--bench", f"127.0.0.1:{port_udp}",
+                            "--anti-sway", "--states", STATES, "--duration", str(seconds),
+                            "--idle-timeout", "30"], stdout=subprocess.DEVNULL)
+    cl = None
+    try:
+        bench = subprocess.Popen([*EXE, "hil", "--ssp", str(ssp), "--listen",
+                                  f"127.0.0.1:{port_udp}", "--duration", str(seconds),
+                                  "--states", STATES, "--max-overruns", "0", "--quiet",
+                                  "--out", str(out), "--stats-json", str(bj), "--opcua", url],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if client:
+            cl = subprocess.Popen([sys.executable, "-c", OPCUA_CLIENT, url,
+                                   STATES.replace(",bench.command.seq", ""),
+                                   str(seconds * 0.9)], stdout=subprocess.PIPE, text=True)
+        _o, e = bench.communicate(timeout=seconds * 3 + 60)
+        if bench.returncode != 0:
+            raise SystemExit(e)
+        notes = int(cl.communicate(timeout=60)[0].strip() or 0) if cl else 0
+        ctl.wait(timeout=60)
+    finally:
+        for p in (ctl, cl):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    return json.loads(bj.read_text()), notes
+
+
+def print_lateness(title, b):
+    lat = b["lateness"]
+    print(f"{title}:\n  lateness p50/p99/p99.9/max  {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
+          f"{lat['p99.9_us']:.0f}/{lat['max_us']:.0f} us; overruns {b['overruns']} of "
+          f"{b['frames']}; RTF {b['achieved_factor']:.5f}")
+
+
 def libcosim(ssp, frame, seconds):
     from libcosimpy import CosimLogging
 
@@ -102,10 +175,22 @@ def main():
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--frames", default="0.01,0.001")
     ap.add_argument("--ssp")
+    ap.add_argument("--opcua", action="store_true", help="also the OPC UA runs (10 ms)")
+    ap.add_argument("--only-opcua", action="store_true", help="only the OPC UA runs")
     a = ap.parse_args()
     ssp = a.ssp or subprocess.check_output([*EXE, "cache", "--build"], text=True).strip()
     out = Path(tempfile.mkdtemp(prefix="hil-bench-"))
     print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {a.seconds:g} s per run")
+    if a.opcua or a.only_opcua:
+        b, _c = ours(ssp, 0.01, a.seconds, out)
+        print_lateness("hil, frame 10 ms, controller, no OPC UA server", b)
+        b, _n = with_opcua(ssp, a.seconds, out, client=False)
+        print_lateness("hil --opcua, frame 10 ms, controller, no OPC UA client", b)
+        b, n = with_opcua(ssp, a.seconds, out, client=True)
+        print_lateness(f"hil --opcua, frame 10 ms, controller, a client subscribed to all "
+                       f"states at 50 ms ({n} notifications)", b)
+        if a.only_opcua:
+            return
     for frame in (float(f) for f in a.frames.split(",")):
         b, c = ours(ssp, frame, a.seconds, out)
         lat, cmp_ = b["lateness"], b["compute"]

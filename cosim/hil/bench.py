@@ -341,10 +341,16 @@ def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecord
         ex.add_observer(gate(publisher), publisher.columns, 1)
         server.start()
         source.feed = server.take_commands
+    # the server thread shares the GIL: a switch interval well below --spin bounds how long
+    # the frame's thread waits for it when its sleep ends (5 ms by default)
+    switch = sys.getswitchinterval()
+    if server is not None:
+        sys.setswitchinterval(min(switch, 2e-4))
     try:
         return _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd,
                      status, sender, csv_rec, t_end, ckpt, resume, server, faults)
     finally:
+        sys.setswitchinterval(switch)
         if server is not None:
             server.stop()
 
