@@ -67,10 +67,18 @@ def input_files() -> list[Path]:
 
 
 def inputs_digest() -> str:
-    """A digest of the build inputs, the Python (major.minor, ABI) and the platform: two
-    builds with the same digest make the same FMUs."""
+    """A digest of the build inputs, the Python (major.minor, ABI), the platform and the
+    numpy the portable FMUs carry: two builds with the same digest make the same FMUs."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        numpy = installed("numpy")          # a portable FMU carries the build's numpy
+    except PackageNotFoundError:
+        numpy = "none"
     h = hashlib.sha256()
-    h.update(f"{sys.implementation.cache_tag} {sys.platform} {version()}".encode())
+    h.update(f"{sys.implementation.cache_tag} {sys.platform} {version()} numpy {numpy}"
+             .encode())
     for f in input_files():
         h.update(f.name.encode())
         h.update(f.read_bytes())
