@@ -75,8 +75,8 @@ class StepThreads:
     def install(self):
         for module, name in self.CLASSES:
             cls = getattr(sys.modules[module], name)
-            original = cls.__dict__["do_step"]
-            self._saved.append((cls, original))
+            original = cls.do_step              # the shared TableSlave's, inherited
+            self._saved.append((cls, cls.__dict__.get("do_step")))
 
             def do_step(slave, t, h, _original=original):
                 self.calls.append((threading.get_ident(), slave.instance_name))
@@ -85,8 +85,11 @@ class StepThreads:
             cls.do_step = do_step
 
     def remove(self):
-        for cls, original in self._saved:
-            cls.do_step = original
+        for cls, own in self._saved:
+            if own is None:
+                del cls.do_step                 # back to the inherited one
+            else:
+                cls.do_step = own
         self._saved.clear()
 
 
