@@ -84,6 +84,7 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     from cosim.engine.observers import CsvRecorder
 
     before = (cwd / "results" / "paper-slew-50t.csv").read_bytes()
+    existing = set((cwd / "results").glob("*.csv"))       # (the two runs may have overlapped)
     other = CsvRecorder(cwd / "results" / "paper-slew-50t.csv")     # holds the name
     try:
         r = subprocess.run([str(exe), "run", "--stop", "2", "--no-progress", "--no-plots"],
@@ -91,7 +92,8 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     finally:
         other.finish()                                   # recorded nothing: replaces nothing
     assert r.returncode == 0, r.stderr
-    (mine,) = [p for p in (cwd / "results").glob("paper-slew-50t-*.csv")]
+    (mine,) = set((cwd / "results").glob("*.csv")) - existing
+    assert mine.name.startswith("paper-slew-50t-")
     assert f"results: results/{mine.name}" in r.stdout
     assert (cwd / "results" / "paper-slew-50t.csv").read_bytes() == before
     # the installed copy ran, not the checkout
