@@ -10,6 +10,8 @@
     crane-cosim controller [--bench HOST:PORT] [--anti-sway] ...
     crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
     crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
+    crane-cosim calibrate SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR]
+                    [--ssp PATH] [--ssp-out PATH]
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -168,7 +170,8 @@ def _cmd_run(a) -> int:
         else:
             note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
                     "increments over the windless case)")
-    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters, res.ssp), note))
+    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters, res.ssp), note,
+                         parameter_set=a.parameter_set))
     return 0
 
 
@@ -359,6 +362,34 @@ def _cmd_envelope(a) -> int:
     return 0
 
 
+def _cmd_calibrate(a) -> int:
+    from ..calibrate.command import run_calibration
+    from ..calibrate.report import console
+    from ..ensemble.engine import EvaluationFailed, Interrupted, MissingDependency
+
+    if a.workers is not None and a.workers < 0:
+        raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
+    with _Interrupts() as intr:
+        try:
+            fr, written = run_calibration(a.spec, out=a.out, ssp=a.ssp, ssp_out=a.ssp_out,
+                                          workers=a.workers, scheduler=a.scheduler,
+                                          plots=not a.no_plots,
+                                          stop=lambda: intr.signal is not None,
+                                          log=None if not a.quiet else (lambda m: None))
+        except MissingDependency as e:
+            raise UsageError(str(e)) from None
+        except Interrupted:
+            print("calibrate: interrupted; nothing written", file=sys.stderr)
+            return intr.exit_code or 130
+        except EvaluationFailed as e:
+            print(f"calibrate: {' '.join(str(e).split())}", file=sys.stderr)
+            return 1
+    print(console(fr))
+    for p in written:
+        print(f"wrote:   {p}")
+    return 0
+
+
 def main(argv=None) -> int:
     from .scenarios import SCENARIOS
 
@@ -412,6 +443,21 @@ def main(argv=None) -> int:
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.add_argument("--ssp", help="SSP package (default: the spec's ssp key, else the "
                                   "project's)")
+    ca = sub.add_parser("calibrate", help="fit free parameters to measured or reference "
+                        "responses (a TOML spec)")
+    ca.add_argument("spec", help="the calibration spec (TOML; see the README)")
+    ca.add_argument("--workers", type=int,
+                    help="evaluations in parallel on an embedded cluster of N worker "
+                         "processes (default: one per core; 0: serially in this process)")
+    ca.add_argument("--scheduler", metavar="ADDRESS",
+                    help="evaluate on an existing Dask cluster, e.g. tcp://host:8786")
+    ca.add_argument("--out", help="output folder (default results/<spec name>/)")
+    ca.add_argument("--ssp", help="SSP package (default: the spec's ssp key, else the "
+                                  "project's)")
+    ca.add_argument("--ssp-out", metavar="PATH",
+                    help="also write a copy of the SSP with the fitted parameter sets added")
+    ca.add_argument("--no-plots", action="store_true", help="no report.png")
+    ca.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from ..ensemble.envelope import add_arguments
 
     add_arguments(sub.add_parser(
@@ -423,7 +469,7 @@ def main(argv=None) -> int:
         return {"run": _cmd_run, "list": _cmd_list, "plot": _cmd_plot,
                 "build": _cmd_build, "cache": _cmd_cache, "hil": _cmd_hil,
                 "controller": _cmd_controller, "sweep": _cmd_sweep,
-                "envelope": _cmd_envelope}[a.cmd](a)
+                "envelope": _cmd_envelope, "calibrate": _cmd_calibrate}[a.cmd](a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130

@@ -89,15 +89,24 @@ def static_wind_response(ssp, parameters: dict) -> tuple[float, float]:
     return uz_w - uz_0, off_w
 
 
-def format_summary(sc: Scenario, rows: list[tuple], note: str = "") -> str:
+def format_summary(sc: Scenario, rows: list[tuple], note: str = "",
+                   parameter_set: str | None = None) -> str:
+    """The table: ours, the paper's model, ADAMS, and ours minus the paper's model (the
+    residual a calibration to the paper minimises). ``parameter_set``: named in the header
+    when it is not the scenario's own."""
     w = max(len(r[0]) for r in rows) if rows else 10
-    out = [f"{sc.name}: {sc.description}",
-           f"  {'quantity':<{w}}  {'crane-cosim':>11}  {'paper':>8}  {'ADAMS':>8}"]
+    head = f"{sc.name}: {sc.description}"
+    if parameter_set and parameter_set != sc.parameter_set:
+        head += f"; parameter set {parameter_set}"
+    out = [head,
+           f"  {'quantity':<{w}}  {'crane-cosim':>11}  {'paper':>8}  {'ADAMS':>8}  "
+           f"{'- paper':>8}"]
     for q, ours, paper, adams in rows:
         o = "n/a" if ours != ours else f"{ours:.2f}"
         a = "" if adams is None else f"{adams:.2f}"
         pp = "" if paper is None else f"{paper:.2f}"
-        out.append(f"  {q:<{w}}  {o:>11}  {pp:>8}  {a:>8}")
+        d = "" if paper is None or ours != ours else f"{ours - paper:+.2f}"
+        out.append(f"  {q:<{w}}  {o:>11}  {pp:>8}  {a:>8}  {d:>8}")
     if note:
         out.append(f"  {note}")
     return "\n".join(out)

@@ -34,7 +34,8 @@ from .samples import expand, fmu_identity
 from .spec import Spec, validate_spec
 from .table import ResultsTable
 
-__all__ = ["sweep", "SweepReport", "prepare", "MissingDependency"]
+__all__ = ["sweep", "SweepReport", "prepare", "MissingDependency", "Pool", "evaluate",
+           "Interrupted", "EvaluationFailed"]
 
 #: how long to wait for a cluster's workers before giving up, s
 WORKER_TIMEOUT = 120.0
@@ -209,42 +210,13 @@ def _require_dask(serial: bool = False) -> None:
 
 def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result, stop, rep,
                  bar, log) -> None:
-    try:
-        from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
-        from ._dask import SSPUpload, run_on_worker
-    except ImportError as e:
-        raise MissingDependency(f"sweeps on Dask need dask.distributed ({e}): pip install "
-                                "'crane-cosim[ensemble]' (or --workers 0 to run serially)") \
-            from None
-    data = _ssp_bytes(prep.ssp, prep.system.root)
-    digest = hashlib.sha256(data).hexdigest()
-    cluster = client = None
-    try:
-        if scheduler:
-            log(f"connecting to {scheduler}")
-            client = Client(scheduler, timeout=f"{int(WORKER_TIMEOUT)}s")
-        else:
-            import dask
-
-            n = workers if workers else (os.cpu_count() or 1)
-            # the statistical profiler samples the task's stack every 10 ms, taking the GIL
-            # from the FMUs to do it: off in the embedded cluster (a cluster of one's own,
-            # --scheduler, keeps its own settings)
-            with dask.config.set({"distributed.worker.profile.enabled": False}):
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR)
-            client = Client(cluster)
-        try:
-            rep.dashboard = client.dashboard_link
-        except Exception:  # noqa: BLE001 - no dashboard (bokeh missing): say so below
-            rep.dashboard = None
-        log(f"dashboard: {rep.dashboard}" if _has_bokeh() and rep.dashboard else
-            "dashboard: off (pip install bokeh to get one)")
-        client.register_plugin(SSPUpload(data, digest, ignore_sigint=cluster is not None))
-        client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
-        futures = {client.submit(run_on_worker, s, digest, timeseries, pure=False,
-                                 retries=retries, key=f"crane-cosim-{s['id']}"): s["id"]
+    with Pool(prep.ssp, prep.system.root, workers=workers, scheduler=scheduler,
+              retries=retries, log=log) as pool:
+        rep.dashboard = pool.dashboard
+        client = pool.client
+        futures = {pool.submit(s, timeseries, key=f"crane-cosim-{s['id']}"): s["id"]
                    for s in todo}
         ac = as_completed(futures, with_results=True, raise_errors=False)
         while not ac.is_empty():
@@ -266,17 +238,158 @@ def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
                         f"{' '.join(str(err).split())}")
                 if bar is not None:
                     bar.update()
-    finally:
-        if client is not None:
+
+
+class Interrupted(Exception):
+    """:meth:`Pool.evaluate` was stopped by its ``stop()`` before every sample finished."""
+
+
+class EvaluationFailed(RuntimeError):
+    """A sample failed (not a refusal of the model: a crash, a lost worker past its
+    retries); ``str()`` names the sample."""
+
+
+class Pool:
+    """Where samples run, kept open between batches: an embedded ``LocalCluster``
+    (``workers`` processes, one thread each; default one per core), an existing cluster
+    (``scheduler``), or this process serially (``workers=0``, no Dask). The SSP travels to
+    every worker once (:class:`~._dask.SSPUpload`).
+
+    :meth:`evaluate` runs a batch and returns its rows in the batch's order: what a caller
+    that needs all results of a batch before it goes on (a finite-difference Jacobian, an
+    optimiser) uses; :func:`sweep` streams results as they come instead."""
+
+    def __init__(self, ssp: str | Path, root: str | Path, *, workers: int | None = None,
+                 scheduler: str | None = None, retries: int = 2, log=None):
+        self.ssp, self.root = Path(ssp), Path(root)
+        self.workers, self.scheduler, self.retries = workers, scheduler, retries
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.cluster = self.client = None
+        self.dashboard = None
+        self.digest = None
+
+    @property
+    def serial(self) -> bool:
+        return self.workers == 0 and self.scheduler is None
+
+    def __enter__(self) -> "Pool":
+        if self.serial:
+            return self
+        try:
+            from distributed import Client, LocalCluster
+
+            from ._dask import SSPUpload
+        except ImportError as e:
+            raise MissingDependency(f"runs on Dask need dask.distributed ({e}): pip install "
+                                    "'crane-cosim[ensemble]' (or --workers 0 to run "
+                                    "serially)") from None
+        data = _ssp_bytes(self.ssp, self.root)
+        self.digest = hashlib.sha256(data).hexdigest()
+        try:
+            if self.scheduler:
+                self.log(f"connecting to {self.scheduler}")
+                self.client = Client(self.scheduler, timeout=f"{int(WORKER_TIMEOUT)}s")
+            else:
+                import dask
+
+                n = self.workers if self.workers else (os.cpu_count() or 1)
+                # the statistical profiler samples the task's stack every 10 ms, taking the
+                # GIL from the FMUs to do it: off in the embedded cluster (a cluster of one's
+                # own, --scheduler, keeps its own settings)
+                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                    self.cluster = LocalCluster(n_workers=n, threads_per_worker=1,
+                                                processes=True, dashboard_address=":0",
+                                                silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
             try:
-                client.close(timeout=10)
+                self.dashboard = self.client.dashboard_link
+            except Exception:  # noqa: BLE001 - no dashboard (bokeh missing): say so below
+                self.dashboard = None
+            self.log(f"dashboard: {self.dashboard}" if _has_bokeh() and self.dashboard else
+                     "dashboard: off (pip install bokeh to get one)")
+            self.client.register_plugin(SSPUpload(data, self.digest,
+                                                  ignore_sigint=self.cluster is not None))
+            self.client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def submit(self, sample: dict, timeseries: bool = False, key: str | None = None):
+        """One sample as a future of its row (not in serial mode)."""
+        from ._dask import run_on_worker
+
+        kw = {"key": key} if key else {}
+        return self.client.submit(run_on_worker, sample, self.digest, timeseries, pure=False,
+                                  retries=self.retries, **kw)
+
+    def evaluate(self, samples: list[dict], timeseries: bool = False,
+                 stop: Callable[[], bool] | None = None) -> list[dict]:
+        """Run ``samples`` (as :func:`~.runner.run_sample` takes them) and return their rows
+        in the same order. A refusal of the model is a row (``refused``); a failed sample
+        raises :class:`EvaluationFailed`; ``stop()`` true raises :class:`Interrupted`."""
+        stop = stop or (lambda: False)
+        if self.serial:
+            hook = (lambda ex: not stop(),)
+            rows = []
+            for s in samples:
+                if stop():
+                    raise Interrupted()
+                row = run_sample(s, self.root, timeseries, hooks=hook)
+                if row.get("interrupted"):
+                    raise Interrupted()
+                rows.append(row)
+            return rows
+        from distributed import wait
+
+        futures = [self.submit(s, timeseries) for s in samples]
+        try:
+            pending = futures
+            while pending:
+                if stop():
+                    raise Interrupted()
+                try:
+                    wait(pending, timeout=0.2, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    pass
+                pending = [f for f in pending if not f.done()]
+        except BaseException:
+            self.client.cancel(futures)
+            raise
+        rows = []
+        for s, f in zip(samples, futures):
+            if f.status != "finished":
+                err = f.exception()
+                raise EvaluationFailed(f"sample {s['id']} failed: {type(err).__name__}: "
+                                       f"{' '.join(str(err).split())}")
+            rows.append(f.result())
+        return rows
+
+    def close(self) -> None:
+        if self.client is not None:
+            try:
+                self.client.close(timeout=10)
             except Exception:  # noqa: BLE001 - shutting down: nothing left to save
                 pass
-        if cluster is not None:
+            self.client = None
+        if self.cluster is not None:
             try:
-                cluster.close(timeout=20)
+                self.cluster.close(timeout=20)
             except Exception:  # noqa: BLE001
                 pass
+            self.cluster = None
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def evaluate(samples: list[dict], ssp: str | Path, root: str | Path, *,
+             workers: int | None = None, scheduler: str | None = None,
+             timeseries: bool = False) -> list[dict]:
+    """One batch on a :class:`Pool` opened and closed for it: the rows of ``samples`` in
+    order."""
+    with Pool(ssp, root, workers=workers, scheduler=scheduler) as pool:
+        return pool.evaluate(samples, timeseries)
 
 
 def _has_bokeh() -> bool:

@@ -90,10 +90,13 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
     unpacked folder); returns the row: ``sample_id``, the varied values, ``seed``, the
     metrics. With ``timeseries`` the row's ``timeseries`` holds the recorded CSV's bytes.
     ``hooks``: step hooks (returning False stops the run: the result is then incomplete,
-    and ``interrupted`` is true)."""
+    and ``interrupted`` is true). A sample may also name ``record`` (``"component.variable"``
+    names) and ``output_interval`` (s, default 0.05): the row's ``signals`` then holds those
+    recorded columns and ``time`` as numpy arrays (what a calibration compares)."""
     from ..app.run import run
 
     metrics = Metrics(sample["step"])
+    record = sample.get("record")
     tmp = tempfile.mkdtemp(prefix="crane-cosim-sample-") if timeseries else None
     t0 = time.perf_counter()
     stopped = []
@@ -108,13 +111,17 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
     try:
         res = run(sample["scenario"], ssp=ssp, parameter_set=sample["parameter_set"],
                   stop_time=sample["stop"], step=sample["step"], out_dir=tmp,
-                  name=sample["id"], keep=None, overrides=sample["overrides"],
+                  name=sample["id"], keep="all" if record else None,
+                  record=record, output_interval=sample.get("output_interval", 0.05),
+                  overrides=sample["overrides"],
                   drives=sample["drives"], progress=False,
                   observers=[(metrics, Metrics.COLUMNS, 1)], hooks=[watch] if hooks else ())
         wall = time.perf_counter() - t0
         row = {"sample_id": sample["id"], **sample["values"], "seed": sample["seed"],
                **metrics.values(), "refused": res.error is not None,
                "reason": "" if res.error is None else str(res.error), "wall_s": wall}
+        if record:
+            row["signals"] = res.data
         if stopped:
             row["interrupted"] = True
         if timeseries and res.csv is not None:
