@@ -39,10 +39,16 @@ bounds = [0.0, 0.2]
 scenario = "paper-slew-50t"
 stop = {stop}
 csv = "measured.csv"
-signals = {{ "crane.payload.swing.y" = "swing_y_deg", "crane.boom.head.deflection.y" = "defl_y_mm" }}
-unit = {{ "crane.payload.swing.y" = "deg", "crane.boom.head.deflection.y" = "mm" }}
-weight = {{ "crane.payload.swing.y" = 50.0, "crane.boom.head.deflection.y" = 2.0 }}
 window = [5.0, {stop}]
+[targets.swing.signals]
+"crane.payload.swing.y" = "swing_y_deg"
+"crane.boom.head.deflection.y" = "defl_y_mm"
+[targets.swing.unit]
+"crane.payload.swing.y" = "deg"
+"crane.boom.head.deflection.y" = "mm"
+[targets.swing.weight]
+"crane.payload.swing.y" = 50.0
+"crane.boom.head.deflection.y" = 2.0
 [output]
 sets = {{ "synth-50t" = "paper-slew-50t" }}
 """

@@ -148,7 +148,8 @@ def test_ssp_describes_the_coupled_system(fmus):
         for k in ("head.vel.x", "head.vel.y", "payload.vel.x", "payload.vel.y"):
             assert ("wind", k, "crane", f"wind.{k}") in conns
         assert set(system.parameter_sets) == {"paper-slew-50t", "paper-slew-10t",
-                                              "paper-wind-10t"}
+                                              "paper-wind-10t", "paper-fit", "paper-fit-50t",
+                                              "paper-fit-10t", "paper-fit-wind-10t"}
         assert system.default_parameter_set == "paper-slew-50t"
         w = system.parameters("paper-wind-10t")
         assert w["wind"]["mean.speed"] == 9.35 and w["crane"]["payload.mass"] == 10e3

@@ -54,7 +54,9 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
         with Pool(path, system.root, workers=workers, scheduler=scheduler, log=log) as pool:
             fr = calibrate(spec, system, fmus, pool, stop=stop, log=log)
         fitted = dict(zip(fr.names, fr.values))
-        note = ("Fitted to " + ", ".join(t.name for t in spec.targets) + "; see the report "
+        note = ("Fitted to " + ", ".join(t.name for t in spec.targets
+                                          if any(w > 0 for w in t.weight.values()))
+                + "; see the report "
                 "for intervals and correlations.")
         files = output.parameter_files(spec, system, fitted, note)
         written = output.write_files(files, out)

@@ -87,9 +87,9 @@ def write_files(files: dict[str, str], out: Path) -> list[Path]:
 def ssp_with_sets(ssp: Path, root: Path, files: dict[str, str], dest: Path) -> Path:
     """Write a copy of the SSP ``ssp`` (a zip, or a folder ``root``) to ``dest`` with
     ``files`` added as ``resources/<name>``, replacing members of the same name."""
-    from ..ensemble.engine import _ssp_bytes
-
     import io
+
+    from ..ensemble.engine import _ssp_bytes
 
     src = zipfile.ZipFile(io.BytesIO(_ssp_bytes(ssp, root)))
     add = {f"resources/{n}": t.encode() for n, t in files.items()}

@@ -142,8 +142,9 @@ def figure(fr: FitResult, path: Path, dpi: int = 80) -> Path:
     import matplotlib.pyplot as plt
 
     series = [(t, s) for t in fr.spec.targets if t.kind == "series" for s in t.signals]
-    feats = [t for t in fr.spec.targets if t.kind != "series"]
-    n = len(series) + (1 if feats else 0) + 1
+    feats = [t for t in fr.spec.targets if t.kind != "series" and t.weight[t.signals[0]] > 0]
+    units = list(dict.fromkeys(t.unit[t.signals[0]] for t in feats))
+    n = len(series) + len(units) + 1
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.4 * n), squeeze=False)
     axes = axes[:, 0]
     i = 0
@@ -159,20 +160,26 @@ def figure(fr: FitResult, path: Path, dpi: int = 80) -> Path:
         ax.set_ylabel(t.unit[s], fontsize=8)
         ax.legend(fontsize=7, loc="best")
         ax.tick_params(labelsize=7)
-    if feats:
+    for unit in units:
+        group = [t for t in feats if t.unit[t.signals[0]] == unit]
         ax = axes[i]
         i += 1
-        x = np.arange(len(feats))
-        meas = [t.value for t in feats]
-        before = [fr.start.model[t.name][t.signals[0]][0] for t in feats]
-        after = [fr.best.model[t.name][t.signals[0]][0] for t in feats]
+        x = np.arange(len(group))
+        meas = [t.value for t in group]
+        before = [fr.start.model[t.name][t.signals[0]][0] for t in group]
+        after = [fr.best.model[t.name][t.signals[0]][0] for t in group]
         w = 0.27
         ax.bar(x - w, meas, w, color="0.5", label="measured")
         ax.bar(x, before, w, color="tab:orange", label="start")
         ax.bar(x + w, after, w, color="tab:blue", label="fitted")
-        ax.set_xticks(x, [f"{t.name}\n[{t.unit[t.signals[0]]}]" for t in feats], fontsize=7)
-        ax.set_title("features: measured, start, fitted", fontsize=9)
-        ax.legend(fontsize=7)
+        for xi, v in zip(x, after):
+            ax.annotate(f"{v:.3g}", (xi + w, v), ha="center", va="bottom", fontsize=6)
+        for xi, v in zip(x, meas):
+            ax.annotate(f"{v:.3g}", (xi - w, v), ha="center", va="bottom", fontsize=6)
+        ax.set_xticks(x, [t.name for t in group], fontsize=7)
+        ax.set_ylabel(unit, fontsize=8)
+        ax.set_title(f"features [{unit}]: measured, start, fitted", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
         ax.tick_params(labelsize=7)
     ax = axes[i]
     pts, cost = zip(*fr.history)

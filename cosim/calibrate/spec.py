@@ -276,8 +276,9 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
     allowed = _SERIES_KEYS if series else _FEATURE_KEYS
     extra = sorted(set(t) - allowed)
     if extra:
-        raise err(f"{label} {extra[0]}", f"unknown key for a {'time series' if series else 'feature'}"
-                  f" target; valid: {sorted(allowed)}")
+        kind = "time series" if series else "feature"
+        raise err(f"{label} {extra[0]}", f"unknown key for a {kind} target; valid: "
+                  f"{sorted(allowed)}")
     for key in ("scenario", "parameter_set"):
         if key in t and not (isinstance(t[key], str) and t[key].strip()):
             raise err(f"{label} {key}", f"must be a non-empty string, got {t[key]!r}")
@@ -337,7 +338,7 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
             out = dict(value)
         else:
             out = {s: value for s in signals}
-        for s, v in out.items():
+        for v in out.values():
             if not check(v):
                 raise err(f"{label} {key}", f"bad {what} {v!r}")
         return out
