@@ -225,3 +225,57 @@ def test_features_of_a_run():
     assert target_values(p, data)["c.x"][0] == pytest.approx(math.degrees(0.5))
     assert target_values(v, data)["c.x"][0] == pytest.approx(150.0)      # mm, interpolated
     assert target_values(m, data)["c.x"][0] == pytest.approx(-0.1)
+
+
+def test_the_committed_paper_fit_sets_are_the_paper_sets_plus_the_fit():
+    """cosim/build/ssp/: paper-fit-<case> = the case's set with the paper-fit values on top
+    (one source: the calibration wrote all of them; a hand edit of one breaks this)."""
+    from cosim.engine.system import read_parameter_set
+
+    ssp = Path(__file__).resolve().parent.parent / "cosim" / "build" / "ssp"
+    _, fit = read_parameter_set(ssp / "paper-fit.crane.ssv")
+    assert set(fit) == {"boom.head.stiffness.y", "payload.swing.damping_ratio",
+                        "boom.damping_ratio"}
+    # the static calibration is not touched by the fit
+    assert not {"boom.head.mass", "boom.head.stiffness.z"} & set(fit)
+    for new, base in (("paper-fit-50t", "paper-slew-50t"), ("paper-fit-10t", "paper-slew-10t"),
+                      ("paper-fit-wind-10t", "paper-wind-10t")):
+        for comp in ("crane", "wind"):
+            name, got = read_parameter_set(ssp / f"{new}.{comp}.ssv")
+            _, want = read_parameter_set(ssp / f"{base}.{comp}.ssv")
+            assert name == new
+            assert got == {**want, **(fit if comp == "crane" else {})}, (new, comp)
+
+
+def test_ctrl_c_ends_a_calibration_with_130_and_writes_nothing(fmus, tmp_path):
+    import signal
+    import time
+
+    (tmp_path / "measured.csv").write_text(
+        "time,y\n" + "".join(f"{t:.1f},{0.1 * math.sin(t)!r}\n" for t in np.arange(0, 20, 0.5)))
+    (tmp_path / "c.toml").write_text(
+        '[parameters."crane.payload.swing.damping_ratio"]\nstart = 0.01\nbounds = [0.0, 0.1]\n'
+        '[targets.a]\nscenario = "paper-slew-50t"\nstop = 20.0\ncsv = "measured.csv"\n'
+        'signals = { "crane.payload.swing.y" = "y" }\nunit = "deg"\n'
+        '[fit]\nmax_evaluations = 200\nftol = 1e-12\nxtol = 1e-12\n')
+    p = subprocess.Popen(CLI + ["calibrate", str(tmp_path / "c.toml"), "--ssp", str(fmus["SSP"]),
+                                "--workers", "0", "--out", str(tmp_path / "o")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        seen = ""
+        while "start: cost" not in seen and time.monotonic() < deadline:
+            line = p.stderr.readline()
+            if not line:
+                break
+            seen += line
+        assert "start: cost" in seen, seen
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+    assert p.returncode == 130, (p.returncode, err)
+    assert "interrupted" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
