@@ -28,7 +28,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from fmu_host import ROOT, Slave
+from fmu_host import ROOT, Slave, read_record
 from test_fmu_hosts import C_CASES, C_ENV, H, compile_c_host, fmpy_reference, run_c_host
 
 RUNS = 20                       # repetitions the issue asks for
@@ -44,15 +44,6 @@ def pythonfmu_binary(platform: str) -> bytes:
     f = next(f for f in dist.files if f"resources/binaries/{platform}/" in str(f)
              and f.suffix in (".so", ".dll"))
     return Path(dist.locate_file(f)).read_bytes()
-
-
-def read_record(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            k, _, v = line.partition("=")
-            out.setdefault(k, []).append(v)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -381,9 +372,13 @@ def test_unsupported_calls_status_queries_and_reset(fmus):
 
 def test_guid_mismatch_is_refused(unzipped):
     from fmpy.fmi1 import calloc, free
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                           fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                           fmi2CallbackLoggerTYPE)
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
     from fmpy.logging import addLoggerProxy
 
     d, md = unzipped["Wind"]

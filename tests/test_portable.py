@@ -28,7 +28,6 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -42,7 +41,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmu_host import ROOT
+from fmu_host import ROOT, read_record
 from test_fmu_hosts import C_ENV, compile_c_host
 
 PY = f"{sys.version_info.major}.{sys.version_info.minor}"
@@ -64,15 +63,6 @@ def build_paths() -> list[str]:
     ps = {sys.base_prefix, sys.prefix, str(ROOT)}
     ps |= {str(Path(p).resolve()) for p in list(ps)}
     return sorted(p for p in ps if len(p) > 4)
-
-
-def read_record(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            k, _, v = line.partition("=")
-            out.setdefault(k, []).append(v)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -347,7 +337,8 @@ _NUMPY_PROBE = textwrap.dedent("""
         _fields_ = [("logger", LOG), ("alloc", ctypes.c_void_p), ("free", ctypes.c_void_p),
                     ("step", ctypes.c_void_p), ("env", ctypes.c_void_p)]
     libc = ctypes.CDLL(None)
-    cb = CB(logger, ctypes.cast(libc.calloc, ctypes.c_void_p), ctypes.cast(libc.free, ctypes.c_void_p), None, None)
+    cb = CB(logger, ctypes.cast(libc.calloc, ctypes.c_void_p),
+            ctypes.cast(libc.free, ctypes.c_void_p), None, None)
     lib.fmi2Instantiate.restype = ctypes.c_void_p
     c = lib.fmi2Instantiate(b"probe", 1, guid.encode(), f"file://{d}/resources".encode(),
                             ctypes.byref(cb), 0, 0)
@@ -357,7 +348,8 @@ _NUMPY_PROBE = textwrap.dedent("""
         vr = (ctypes.c_uint * len(pairs))(*[p[0] for p in pairs])
         v = (ctypes.c_double * len(pairs))(*[p[1] for p in pairs])
         return vr, len(pairs), v
-    assert lib.fmi2SetupExperiment(c, 0, ctypes.c_double(0), ctypes.c_double(0), 0, ctypes.c_double(0)) == 0
+    assert lib.fmi2SetupExperiment(c, 0, ctypes.c_double(0), ctypes.c_double(0), 0,
+                                   ctypes.c_double(0)) == 0
     assert lib.fmi2EnterInitializationMode(c) == 0
     assert lib.fmi2SetReal(c, *reals(params)) == 0
     assert lib.fmi2ExitInitializationMode(c) == 0
@@ -392,14 +384,15 @@ def _probe(python_args, u, name, n=200):
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
 def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(chost, unz, name):
     """A Python host of the build's version runs the model in its own interpreter. With a
-    numpy of its own (this venv) the model uses that one; without (the base interpreter with
-    -I -S: no site-packages at all) it uses the FMU's embedded copy, appended at the end of
-    sys.path. Same outputs, bitwise, as the C host (embedded runtime)."""
+    numpy of its own (this venv) the model uses that one and nothing of the FMU's but its
+    resources folder enters sys.path; without (the base interpreter with -I -S: no
+    site-packages at all) it uses the FMU's embedded copy, appended at the end of sys.path.
+    Same outputs, bitwise, as the C host (embedded runtime)."""
     u = unz[name]
     _, ref = c_run(chost, u, name, n=200)
     site = str(u.dir / "resources" / "python" / "site-packages")
     own = _probe([sys.executable, "-I"], u, name)
-    assert own["errors"] == [] and own["last"] == site
+    assert own["errors"] == [] and own["last"] != site     # nothing of the FMU's added
     assert Path(own["numpy"]).is_relative_to(Path(np.__file__).parents[1]), own["numpy"]
     assert own["values"] == ref
     base = Path(sys.base_prefix) / "bin" / f"python{PY}"
