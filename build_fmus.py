@@ -1,11 +1,11 @@
-"""Build and check Crane.fmu, Wind.fmu and CraneWind.ssp into build/ (see cosim/build/).
+"""Build and check Crane.fmu, Wind.fmu and CraneWind.ssp into build/ (see crane_cosim/build/).
 
 Usage: ``python build_fmus.py [--out DIR] [--no-check] [--stock-binary] [Crane] [Wind]``
 """
 
 import sys
 
-from cosim.build import main
+from crane_cosim.build import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -32,9 +32,9 @@ sys.path.insert(0, str(ROOT))
 
 
 def _execution(ssp):
-    from cosim.app.profiles import paper_slew_signal
-    from cosim.engine import Execution, InputProfiles
-    from cosim.faults import build_manipulators, parse_schedule, system_interface
+    from crane_cosim.app.profiles import paper_slew_signal
+    from crane_cosim.engine import Execution, InputProfiles
+    from crane_cosim.faults import build_manipulators, parse_schedule, system_interface
 
     ex = Execution.from_ssp(ssp, parameter_set="paper-wind-10t",
                             overrides={"wind.onset.time": 20.0})
@@ -54,8 +54,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--writes", type=int, default=50)
     a = ap.parse_args()
-    from cosim.app.run import default_ssp
-    from cosim.engine.checkpoint import (
+    from crane_cosim.app.run import default_ssp
+    from crane_cosim.engine.checkpoint import (
         execution_identity,
         read_checkpoint,
         restore_checkpoint,
@@ -92,7 +92,7 @@ def main() -> None:
           f"{statistics.median(captures) * ms:.2f} ms")
     print(f"identity per run (hash of FMUs and SSD): {t_ident * ms:.1f} ms")
     print(f"read + verify + restore: {t_restore * ms:.2f} ms")
-    exe = [sys.executable, "-m", "cosim.app.cli", "run", "paper-wind-10t", "--stop", "150",
+    exe = [sys.executable, "-m", "crane_cosim.cli", "run", "paper-wind-10t", "--stop", "150",
            "--no-plots", "--no-progress", "--set", "wind.onset.time=20"]
     walls = {}
     with tempfile.TemporaryDirectory() as tmp:

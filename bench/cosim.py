@@ -3,7 +3,7 @@
 Prints, from one run on one machine (medians over repeats, each in a fresh process):
 
 1. the real-time factor (simulated s per wall s) of ``paper-wind-10t`` over 300 s through
-   the master, at 10 ms and 1 ms communication steps (the whole ``cosim.run`` call: loading,
+   the master, at 10 ms and 1 ms communication steps (the whole ``crane_cosim.run`` call: loading,
    initialisation, stepping, recording to CSV and memory every 50 ms);
 2. the FMI floor: the same master loop and SSP with two trivial pythonfmu FMUs that have
    the same variables (names, numbers of inputs and outputs) and do nothing in ``do_step``;
@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 _RUN = textwrap.dedent("""
     import json, resource, sys, tempfile
-    from cosim import run
+    from crane_cosim import run
     ssp, h, stop = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
     with tempfile.TemporaryDirectory() as out:
         r = run("paper-wind-10t", ssp=ssp, stop_time=stop, step=h, out_dir=out,
@@ -113,7 +113,7 @@ def main():
     ap.add_argument("--stop", type=float, default=300.0)
     ap.add_argument("--no-peer", action="store_true")
     a = ap.parse_args()
-    from cosim.app.run import default_ssp
+    from crane_cosim.app.run import default_ssp
 
     ssp = default_ssp()
     print(f"python {sys.version.split()[0]}; paper-wind-10t, {a.stop:g} s; median of "

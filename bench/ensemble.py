@@ -4,7 +4,7 @@ overhead, memory per worker.
 Prints, for sweeps of the ``paper-slew-50t`` run (150 s of simulated time, 10 ms steps; the
 payload mass varied so every sample is a distinct run):
 
-1. a bare run: the ``cosim.run`` call of the same case in a fresh process, no CSV, nothing
+1. a bare run: the ``crane_cosim.run`` call of the same case in a fresh process, no CSV, nothing
    kept (wall and CPU; median of 3);
 2. ``crane-cosim sweep --workers 0`` (serially in one process) and ``--workers 2``
    (LocalCluster, 2 worker processes), each with N and 2N samples: wall time of the whole
@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 _BARE = textwrap.dedent("""
     import json, sys, time
-    from cosim import run
+    from crane_cosim import run
     c = time.process_time()
     r = run("paper-slew-50t", ssp=sys.argv[1], stop_time=float(sys.argv[2]), out_dir=None,
             keep=None, progress=False)
@@ -66,7 +66,7 @@ def sweep(spec: Path, out: Path, ssp: Path, workers: int) -> tuple[float, float]
     """(wall, CPU of the command and its worker processes)."""
     c = _cpu()
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "cosim.app.cli", "sweep", str(spec), "--out",
+    subprocess.run([sys.executable, "-m", "crane_cosim.cli", "sweep", str(spec), "--out",
                     str(out), "--ssp", str(ssp), "--workers", str(workers), "--no-progress"],
                    check=True, capture_output=True, timeout=3600)
     return time.perf_counter() - t, _cpu() - c
@@ -77,7 +77,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=12, help="N (the sweeps run N and 2N)")
     ap.add_argument("--stop", type=float, default=150.0)
     a = ap.parse_args()
-    from cosim.app.run import default_ssp
+    from crane_cosim.app.run import default_ssp
 
     ssp = default_ssp()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
 STATES = ("crane.slew.angle,crane.slew.rate,crane.payload.pos.x,crane.payload.pos.y,"
           "crane.payload.swing.y,bench.watchdog,bench.status,bench.command.seq")
 

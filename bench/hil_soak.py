@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
 
 
 def rss_kb(pid):

@@ -3,7 +3,7 @@
 Runs `crane-cosim calibrate docs/paper-fit.toml --workers 2` (an embedded cluster of two
 worker processes) into results/paper-fit/, prints the wall time, the number of runs and the
 load average, and writes the committed doc figure (docs/paper-fit.md and docs/paper-fit.png).
-With --install it also copies the parameter sets into cosim/build/ssp/ (the built SSP then
+With --install it also copies the parameter sets into ssp/calibrated/ (the built SSP then
 carries them; the FMUs' build digest changes, so the next `crane-cosim run` rebuilds).
 """
 
@@ -25,7 +25,7 @@ def main() -> int:
     shutil.rmtree(out, ignore_errors=True)
     load0 = os.getloadavg()
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "calibrate",
+    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "calibrate",
                         str(ROOT / "docs" / "paper-fit.toml"), "--workers", "2", "--out",
                         str(out), "--quiet"], timeout=1800)
     wall = time.perf_counter() - t0
@@ -50,8 +50,8 @@ def main() -> int:
     print(f"wrote {ROOT / 'docs' / 'paper-fit.md'} and paper-fit.png")
     if "--install" in sys.argv[1:]:
         for f in sorted(out.glob("paper-fit*.ssv")):
-            shutil.copy(f, ROOT / "cosim" / "build" / "ssp" / f.name)
-            print(f"installed {f.name} into cosim/build/ssp/")
+            shutil.copy(f, ROOT / "ssp" / "calibrated" / f.name)
+            print(f"installed {f.name} into ssp/calibrated/")
     return 0
 
 

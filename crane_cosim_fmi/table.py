@@ -84,10 +84,3 @@ def markdown_table(table) -> str:
                     f"{desc} |")
     return "\n".join(rows)
 
-
-if __name__ == "__main__":   # python -m crane_cosim_fmi.table: print the README's tables
-    from crane_fmu.interface import VARIABLES as _CRANE
-    from wind_fmu.interface import VARIABLES as _WIND
-
-    print("### Crane.fmu\n\n" + markdown_table(_CRANE) + "\n\n### Wind.fmu\n\n"
-          + markdown_table(_WIND))

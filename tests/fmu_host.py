@@ -35,7 +35,7 @@ def build_fmus(out: Path) -> dict[str, Path]:
 
 
 #: the command line, run as a user would (in a fresh process)
-EXE = [sys.executable, "-m", "cosim.app.cli"]
+EXE = [sys.executable, "-m", "crane_cosim.cli"]
 
 
 def crane_cosim(*args, check=True, timeout=300):

@@ -1,4 +1,4 @@
-"""Calibration (cosim/calibrate/, `crane-cosim calibrate`): synthetic recovery on real FMUs
+"""Calibration (crane_cosim/calibrate/, `crane-cosim calibrate`): synthetic recovery on real FMUs
 through the SSP with the Jacobian's runs on a 2-worker embedded cluster, the parameter sets
 it writes accepted by `crane-cosim run`, and bad specs refused with exit 2 and one line
 naming the key. Short runs (30 s of the 50 t slewing case), two parameters."""
@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.calibrate.fit import target_values
-from cosim.calibrate.spec import parse_spec
+from crane_cosim.calibrate.fit import target_values
+from crane_cosim.calibrate.spec import parse_spec
 
-CLI = [sys.executable, "-m", "cosim.app.cli"]
+CLI = [sys.executable, "-m", "crane_cosim.cli"]
 TIMEOUT = 600
 
 KY = 165451.0                      # the default lateral boom-head stiffness, N/m
@@ -56,7 +56,7 @@ sets = {{ "synth-50t" = "paper-slew-50t" }}
 
 def _measured(fmus, path: Path) -> None:
     """The 'measurement': the system run with the true parameters, plus seeded noise."""
-    from cosim.app.run import run
+    from crane_cosim.app.run import run
 
     r = run("paper-slew-50t", ssp=fmus["SSP"], out_dir=None, stop_time=STOP,
             output_interval=0.1, progress=False, overrides=TRUTH,
@@ -117,7 +117,7 @@ def test_synthetic_recovery_interval_covers_the_truth(recovered):
 
 
 def test_the_fitted_sets_run_through_the_ssp(recovered, fmus):
-    from cosim.engine.system import load_system, read_parameter_set
+    from crane_cosim.engine.system import load_system, read_parameter_set
 
     d, r = recovered
     assert r.returncode == 0, r.stderr[-3000:]
@@ -186,7 +186,7 @@ def test_a_bad_spec_exits_2_with_one_line_naming_the_key(fmus, tmp_path, case, k
 
 
 def test_spec_shape_errors_name_the_key(tmp_path):
-    from cosim.calibrate.spec import SpecError
+    from crane_cosim.calibrate.spec import SpecError
 
     base = {"parameters": {"crane.payload.mass": {"start": 1.0, "bounds": [0.5, 2.0]}},
             "targets": {"a": {"scenario": "paper-slew-50t", "feature": "peak",
@@ -228,12 +228,12 @@ def test_features_of_a_run():
 
 
 def test_the_committed_paper_fit_sets_are_the_paper_sets_plus_the_fit():
-    """cosim/build/ssp/: paper-fit-<case> = the case's set with the paper-fit values on top
+    """ssp/calibrated/: paper-fit-<case> = the case's set with the paper-fit values on top
     (one source: the calibration wrote all of them; a hand edit of one breaks this)."""
-    from cosim.engine.system import read_parameter_set
+    from crane_cosim.engine.system import read_parameter_set
 
-    ssp = Path(__file__).resolve().parent.parent / "cosim" / "build" / "ssp"
-    _, fit = read_parameter_set(ssp / "paper-fit.crane.ssv")
+    ssp = Path(__file__).resolve().parent.parent / "ssp"
+    _, fit = read_parameter_set(ssp / "calibrated" / "paper-fit.crane.ssv")
     assert set(fit) == {"boom.head.stiffness.y", "payload.swing.damping_ratio",
                         "boom.damping_ratio"}
     # the static calibration is not touched by the fit
@@ -241,7 +241,7 @@ def test_the_committed_paper_fit_sets_are_the_paper_sets_plus_the_fit():
     for new, base in (("paper-fit-50t", "paper-slew-50t"), ("paper-fit-10t", "paper-slew-10t"),
                       ("paper-fit-wind-10t", "paper-wind-10t")):
         for comp in ("crane", "wind"):
-            name, got = read_parameter_set(ssp / f"{new}.{comp}.ssv")
+            name, got = read_parameter_set(ssp / "calibrated" / f"{new}.{comp}.ssv")
             _, want = read_parameter_set(ssp / f"{base}.{comp}.ssv")
             assert name == new
             assert got == {**want, **(fit if comp == "crane" else {})}, (new, comp)

@@ -12,9 +12,9 @@ import zipfile
 
 import pytest
 
-from cosim.engine import read_csv
+from crane_cosim.engine import read_csv
 
-CLI = [sys.executable, "-m", "cosim.app.cli"]
+CLI = [sys.executable, "-m", "crane_cosim.cli"]
 
 
 def cli(*args, cwd=None, env=None, timeout=300):

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import run
-from cosim.app.profiles import csv_profile, paper_slew_signal, parse_profile
-from cosim.engine.algorithm import FixedStepJacobi
-from cosim.engine.manipulators import InputProfiles
-from cosim.engine.observers import CsvRecorder, MemoryRecorder, read_csv
-from cosim.engine.slaves import PythonSlave, SlaveError
-from cosim.engine.system import Connection, load_system
+from crane_cosim import run
+from crane_cosim.app.profiles import csv_profile, paper_slew_signal, parse_profile
+from crane_cosim.engine.algorithm import FixedStepJacobi
+from crane_cosim.engine.manipulators import InputProfiles
+from crane_cosim.engine.observers import CsvRecorder, MemoryRecorder, read_csv
+from crane_cosim.engine.slaves import PythonSlave, SlaveError
+from crane_cosim.engine.system import Connection, load_system
 from crane_fmu import (
     CraneParameters,
     Held,
@@ -222,7 +222,7 @@ def test_a_discarded_step_stops_the_run_and_keeps_the_rows(fmus, tmp_path):
 
 
 def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
-    exe = [sys.executable, "-m", "cosim.app.cli"]
+    exe = [sys.executable, "-m", "crane_cosim.cli"]
     r = subprocess.run(exe + ["run", "paper-slew-50t", "--ssp", str(fmus["SSP"]), "--stop", "20",
                               "--out", str(tmp_path), "--no-plots", "--hoist", "25"],
                        capture_output=True, text=True, timeout=120)
@@ -244,7 +244,7 @@ def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
 
 
 def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "run", "--ssp", str(fmus["SSP"]),
                         "--out", str(tmp_path), "--stop", "100"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -260,7 +260,7 @@ def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
                                  abs=0.006)
     assert 1.0 < ours < 6.0
     assert data["time"][-1] == pytest.approx(100.0)
-    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "plot",
+    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "plot",
                         str(tmp_path / "paper-slew-50t.csv"), "--out", str(tmp_path / "p")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and (tmp_path / "p" / "paper-slew-50t-swing.png").exists()
@@ -273,7 +273,7 @@ def test_bad_run_settings_are_refused_before_anything_runs(fmus, tmp_path):
                       (dict(output_interval=0.015), "output interval")):
         with pytest.raises(ValueError, match=match):
             run("paper-slew-50t", ssp=fmus["SSP"], out_dir=None, progress=False, **kw)
-    r = subprocess.run([sys.executable, "-m", "cosim.app.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "run", "--ssp", str(fmus["SSP"]),
                         "--step", "0", "--out", str(tmp_path)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "communication step" in r.stderr

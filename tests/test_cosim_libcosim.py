@@ -1,4 +1,4 @@
-"""The coupled system in two engines: ``CraneWind.ssp`` run by our master (``cosim.run``)
+"""The coupled system in two engines: ``CraneWind.ssp`` run by our master (``crane_cosim.run``)
 and by libcosim (``CosimExecution.from_ssp_file``) must give the same swing histories.
 
 The issue's check: "The same ``.ssp`` run by libcosim gives the master's swing histories
@@ -38,10 +38,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import cosim
-from cosim.app.profiles import paper_slew_signal
-from cosim.app.scenarios import SCENARIOS
-from cosim.engine.system import load_system
+import crane_cosim
+from crane_cosim.app.profiles import paper_slew_signal
+from crane_cosim.app.scenarios import SCENARIOS
+from crane_cosim.engine.system import load_system
 
 SCENARIO = "paper-slew-50t"
 H = 0.01                      # s, the communication step of both engines
@@ -161,7 +161,7 @@ def test_libcosim_gives_the_masters_swing_histories(cs, fmus):
     assert profile(0.0) == 0.0          # both engines initialise with a zero command
 
     t_wall = time.perf_counter()
-    res = cosim.run(SCENARIO, ssp=fmus["SSP"], out_dir=None, progress=False,
+    res = crane_cosim.run(SCENARIO, ssp=fmus["SSP"], out_dir=None, progress=False,
                     record=[f"crane.{v}" for v in OBSERVED])
     t_master = time.perf_counter() - t_wall
     res.raise_for_error()

@@ -1,4 +1,4 @@
-"""Ensembles on Dask (cosim/ensemble/): sweeps on an embedded LocalCluster and on a
+"""Ensembles on Dask (crane_cosim/ensemble/): sweeps on an embedded LocalCluster and on a
 scheduler and workers started as processes, against serial runs, with killed workers,
 interrupts and bad specs. Real FMUs, real processes, loopback only, every wait bounded."""
 
@@ -19,12 +19,12 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
-from cosim.ensemble.envelope import _crossing, envelope_table  # noqa: E402
-from cosim.ensemble.runner import METRICS  # noqa: E402
-from cosim.ensemble.samples import sample_id  # noqa: E402
-from cosim.ensemble.table import read_table  # noqa: E402
+from crane_cosim.ensemble.envelope import _crossing, envelope_table  # noqa: E402
+from crane_cosim.ensemble.runner import METRICS  # noqa: E402
+from crane_cosim.ensemble.samples import sample_id  # noqa: E402
+from crane_cosim.ensemble.table import read_table  # noqa: E402
 
-CLI = [sys.executable, "-m", "cosim.app.cli"]
+CLI = [sys.executable, "-m", "crane_cosim.cli"]
 BIN = Path(sys.executable).parent
 TIMEOUT = 240
 
@@ -147,7 +147,7 @@ def test_grid_on_two_workers_equals_serial_bitwise(serial_grid, fmus, tmp_path):
     assert len(pids) == 2 and os.getpid() not in pids          # both workers, not us
     ts = sorted((tmp_path / "out" / "timeseries").iterdir())
     assert [p.stem for p in ts] == sorted(r["sample_id"] for r in par if not r["refused"])
-    from cosim.engine import read_csv
+    from crane_cosim.engine import read_csv
 
     d = read_csv(ts[0])
     assert d["time"][-1] == pytest.approx(5.0) and "crane.payload.swing.x" in d

@@ -1,4 +1,4 @@
-"""The execution core (cosim.engine.Execution) driven from a script: observers,
+"""The execution core (crane_cosim.engine.Execution) driven from a script: observers,
 manipulators (sources, input and output filters), per-step hooks, simulate_until, state
 save/restore of the whole system, close; with Python slaves and with the real FMUs."""
 
@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from cosim.engine import (
+from crane_cosim.engine import (
     Connection,
     Execution,
     InputProfiles,

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.engine.observers import read_csv
-from cosim.faults import DropDecision, FaultError, parse_schedule
+from crane_cosim.engine.observers import read_csv
+from crane_cosim.faults import DropDecision, FaultError, parse_schedule
 
 from fmu_host import crane_cosim
 

@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.engine.observers import read_csv
-from cosim.hil import bridge
-from cosim.hil.stats import Histogram
+from crane_cosim.engine.observers import read_csv
+from crane_cosim.hil import bridge
+from crane_cosim.hil.stats import Histogram
 
-EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
 
 
 @pytest.fixture(scope="module")

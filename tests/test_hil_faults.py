@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.engine.observers import read_csv
-from cosim.faults import DropDecision
-from cosim.hil import bridge
+from crane_cosim.engine.observers import read_csv
+from crane_cosim.faults import DropDecision
+from crane_cosim.hil import bridge
 
-EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
 H = 0.01
 
 

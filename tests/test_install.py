@@ -45,12 +45,13 @@ def installed(tmp_path_factory):
 def test_the_wheel_carries_the_build_inputs(installed):
     wheel, _ = installed
     names = set(zipfile.ZipFile(wheel).namelist())
-    for member in ("cosim/build/ssp/SystemStructure.ssd",
-                   "cosim/build/ssp/paper-wind-10t.wind.ssv",
-                   "cosim/build/native/fmi2_loader.c", "cosim/build/native/ccn_api.h",
+    for member in ("crane_cosim/_ssp/SystemStructure.ssd",
+                   "crane_cosim/_ssp/paper-wind-10t.wind.ssv",
+                   "crane_cosim/_ssp/calibrated/paper-fit.crane.ssv",
+                   "crane_cosim/build/native/fmi2_loader.c", "crane_cosim/build/native/ccn_api.h",
                    "crane_fmu/crane_slave.py", "wind_fmu/wind_slave.py",
                    "crane_cosim_fmi/slave.py", "crane_drives/__init__.py",
-                   "cosim/app/cli.py", "cosim/engine/execution.py"):
+                   "crane_cosim/cli/__init__.py", "crane_cosim/engine/execution.py"):
         assert member in names, member
     assert not [n for n in names if n.startswith(("tests/", "bench/"))]
 
@@ -81,7 +82,7 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     assert (cwd / "results" / "paper-slew-50t.csv").is_file()
     assert (cwd / "results" / "paper-slew-50t.png").is_file()
     # a run while another one writes the same result name gets a name of its own
-    from cosim.engine.observers import CsvRecorder
+    from crane_cosim.engine.observers import CsvRecorder
 
     before = (cwd / "results" / "paper-slew-50t.csv").read_bytes()
     existing = set((cwd / "results").glob("*.csv"))       # (the two runs may have overlapped)
@@ -98,6 +99,6 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     assert (cwd / "results" / "paper-slew-50t.csv").read_bytes() == before
     # the installed copy ran, not the checkout
     r = subprocess.run([str(venv / "bin" / "python"), "-c",
-                        "import cosim, crane_fmu; print(cosim.__file__, crane_fmu.__file__)"],
+                        "import crane_cosim, crane_fmu; print(cosim.__file__, crane_fmu.__file__)"],
                        capture_output=True, text=True, env=env, cwd=cwd, timeout=60)
     assert r.returncode == 0 and str(ROOT) not in r.stdout, r.stdout + r.stderr

@@ -92,8 +92,8 @@ def test_readme_variable_tables_match_the_fmus():
     from wind_fmu.interface import VARIABLES as wind
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert markdown_table(crane) in readme, "run python -m crane_cosim_fmi.table"
-    assert markdown_table(wind) in readme, "run python -m crane_cosim_fmi.table"
+    assert markdown_table(crane) in readme, "run python docs/variable_tables.py"
+    assert markdown_table(wind) in readme, "run python docs/variable_tables.py"
 
 
 def test_the_master_imports_no_physics_package():

@@ -23,10 +23,10 @@ import pytest
 asyncua = pytest.importorskip("asyncua")
 from asyncua import Client, ua  # noqa: E402
 
-from cosim.engine.observers import read_csv  # noqa: E402
-from cosim.hil import opcua  # noqa: E402
+from crane_cosim.engine.observers import read_csv  # noqa: E402
+from crane_cosim.hil import opcua  # noqa: E402
 
-EXE = [sys.executable, "-c", "from cosim.app.cli import entry; entry()"]
+EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
 
 
 @pytest.fixture(scope="module")
@@ -226,7 +226,7 @@ def test_security_decision_in_process(tmp_path):
 
 def test_missing_asyncua_one_line(ssp, tmp_path):
     prefix = [sys.executable, "-c", "import sys; sys.modules['asyncua'] = None; "
-              "from cosim.app.cli import entry; entry()"]
+              "from crane_cosim.cli import entry; entry()"]
     msg = _refused(ssp, tmp_path, "--opcua", "opc.tcp://127.0.0.1:4840/crane-cosim",
                    prefix=prefix)
     assert "crane-cosim[hil]" in msg

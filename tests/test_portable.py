@@ -161,9 +161,9 @@ def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unz, name
 def test_fmu_info_prints_runtime_versions_sizes_glibc_and_mode(fmus):
     import numpy
 
-    from cosim.build.runtime import glibc_minimum
+    from crane_cosim.build.runtime import glibc_minimum
 
-    r = subprocess.run([sys.executable, "-c", "import sys; from cosim.app.cli import main; "
+    r = subprocess.run([sys.executable, "-c", "import sys; from crane_cosim.cli import main; "
                         "sys.exit(main(sys.argv[1:]))", "fmu-info", str(fmus["Crane"])],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 0, report(r)
@@ -178,7 +178,7 @@ def test_fmu_info_prints_runtime_versions_sizes_glibc_and_mode(fmus):
                              and (".so" in n or n.endswith("-worker")))
     assert info["glibc:"] == f">= {want} (linux64)" and want >= "2.17"
     assert "out of process" in info["mode:"] and info["here:"] == f"Python {PY}: in process"
-    bad = subprocess.run([sys.executable, "-c", "import sys; from cosim.app.cli import main; "
+    bad = subprocess.run([sys.executable, "-c", "import sys; from crane_cosim.cli import main; "
                           "sys.exit(main(sys.argv[1:]))", "fmu-info", "/nonexistent.fmu"],
                          capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, report(bad)
@@ -471,7 +471,7 @@ _PAPER_SLEW = textwrap.dedent("""
 def _paper_slew_params():
     import xml.etree.ElementTree as ET
 
-    from cosim.build.sources import SSP_SOURCE
+    from crane_cosim.build.sources import SSP_SOURCE
 
     root = ET.parse(SSP_SOURCE / "paper-slew-50t.crane.ssv").getroot()
     ns = {"ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}

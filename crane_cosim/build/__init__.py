@@ -1,0 +1,119 @@
+"""The build: ``Crane.fmu``, ``Wind.fmu`` and ``CraneWind.ssp`` from the installed packages.
+
+``python build_fmus.py [--out DIR]``, ``crane-cosim build`` and ``python -m crane_cosim.build`` are
+the same job. One module per step:
+
+* :mod:`.sources` -- where the inputs are (packages, slave scripts, the native layer's C
+  sources and the SSP sources, all package data) and their digest;
+* :mod:`.accelerate` -- mypyc compiles the crane's hot path from the same sources;
+* :mod:`.fmus` -- stage, build with pythonfmu, complete, install the native layer, check;
+* :mod:`.fmi2_model_description` -- the FMI 2.0 modelDescription.xml completed from the
+  variable table (units, initial unknowns, default experiment, capability flags);
+* :mod:`.native` -- compile the native FMI layer (``native/``) and write the Python record;
+* :mod:`.runtime` -- collect the embedded Python runtime of a portable FMU (and ``fmu_info``);
+* :mod:`.ssp` -- pack and check the SSP;
+* :mod:`.cache` -- the user cache the master builds into on first use (locked, keyed by
+  version and inputs).
+
+For each FMU: its own package and ``crane_cosim_fmi`` are staged without caches and built
+with pythonfmu (FMI 2.0 Co-Simulation); the project's native FMI layer, compiled once per
+build with the system C compiler (``$CC``, else gcc or cc), replaces pythonfmu's linux64
+binary (without a working compiler, or with ``--stock-binary``, the stock binary stays, with
+a warning); ``modelDescription.xml`` is completed; the FMU must validate with fmpy and take a
+step in a fresh process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["main", "build_all"]
+
+
+def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
+              quiet: bool = False, host_python: bool = False) -> dict[str, Path]:
+    """Build the FMUs ``names`` (default all) into ``out``, and the SSP when all are built;
+    returns ``{name: path}`` with ``"SSP"`` for the package. The FMUs are portable (they
+    carry their Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native layer,
+    or a Python without a shared libpython: then with a warning)."""
+    from .fmus import build_fmu, check_fmu
+    from .native import compile_native
+    from .sources import FMUS
+    from .ssp import check_ssp, pack_ssp
+
+    say = (lambda *a: None) if quiet else print
+    names = list(FMUS) if names is None else list(names)
+    unknown = [n for n in names if n not in FMUS]
+    if unknown:
+        raise ValueError(f"unknown FMU(s) {unknown}; valid: {list(FMUS)}")
+    out = Path(out)
+    built: dict[str, Path] = {}
+    with tempfile.TemporaryDirectory(prefix="crane_cosim_native_") as work:
+        native = None
+        if stock_binary:
+            say("--stock-binary: the FMUs keep pythonfmu's stock linux64 binary")
+        else:
+            t0 = time.perf_counter()
+            native = compile_native(Path(work))
+            if native is not None:
+                say(f"native FMI layer compiled with {native.compiler} for Python "
+                    f"{sys.version_info.major}.{sys.version_info.minor} in "
+                    f"{time.perf_counter() - t0:.1f} s")
+        runtime = None
+        if native is not None and not host_python:
+            from .runtime import collect_runtime
+
+            t0 = time.perf_counter()
+            try:
+                runtime = collect_runtime(Path(work) / "runtime")
+            except RuntimeError as e:
+                print(f"WARNING: {e}; the FMUs use the host's Python (as --host-python)",
+                      file=sys.stderr)
+            else:
+                say(f"embedded runtime collected (Python {runtime.python}, numpy "
+                    f"{runtime.numpy}, {runtime.size / 1e6:.0f} MB unpacked) in "
+                    f"{time.perf_counter() - t0:.1f} s")
+        elif host_python:
+            say("--host-python: the FMUs use the Python of the process that loads them")
+        for name in names:
+            t0 = time.perf_counter()
+            built[name] = path = build_fmu(name, out, native, runtime)
+            if check:
+                check_fmu(path)
+            say(f"{path} built{' and checked' if check else ''} "
+                f"in {time.perf_counter() - t0:.1f} s")
+    if set(built) == set(FMUS):
+        t0 = time.perf_counter()
+        built["SSP"] = ssp = pack_ssp(out, built)
+        if check:
+            check_ssp(ssp)
+        say(f"{ssp} packed{' and checked' if check else ''} in {time.perf_counter() - t0:.1f} s")
+    return built
+
+
+def main(argv=None) -> int:
+    from .sources import FMUS
+
+    ap = argparse.ArgumentParser(prog="build_fmus.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("build"),
+                    help="output folder (default ./build)")
+    ap.add_argument("--no-check", action="store_true", help="skip validation and smoke runs")
+    ap.add_argument("--stock-binary", action="store_true",
+                    help="keep pythonfmu's stock linux64 binary instead of compiling the "
+                         "native FMI layer (for comparisons)")
+    ap.add_argument("--host-python", action="store_true",
+                    help="small FMUs that use the host's Python (in a C host: the build's "
+                         "Python) instead of carrying their own runtime (the default)")
+    ap.add_argument("names", nargs="*", default=list(FMUS),
+                    help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
+    args = ap.parse_args(argv)
+    try:
+        build_all(args.out, args.names, check=not args.no_check,
+                  stock_binary=args.stock_binary, host_python=args.host_python)
+    except ValueError as e:
+        ap.error(str(e))
+    return 0

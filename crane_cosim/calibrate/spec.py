@@ -1,0 +1,542 @@
+"""The calibration spec: free parameters, targets and the runs that produce them (TOML).
+
+::
+
+    name = "site-test"                    # optional (default: the file's stem)
+    ssp = "their.ssp"                     # optional (default: the project's SSP)
+    step = 0.01                           # s, communication step of every run (default 0.01)
+    output_interval = 0.05                # s, recording interval the targets see (default 0.05)
+
+    [parameters."crane.boom.head.stiffness.y"]     # a Real parameter, component.variable
+    start = 165451.0
+    bounds = [1.0e4, 1.0e8]
+    log = true                            # optional: fit log(value) (bounds > 0)
+
+    [targets.swing]                       # a time series: a CSV of measured signals
+    scenario = "paper-slew-50t"           # or parameter_set = "..." with drives
+    stop = 40.0                           # s, optional (default: the scenario's)
+    set = { "crane.payload.mass" = 4.0e4 }        # optional overrides of this run
+    drives = { slew = "paper1" }          # optional: slew/luff/hoist = number, paper1/paper2,
+                                          # or a CSV profile (relative to the spec)
+    csv = "measured.csv"                  # relative to the spec; a `time` column (s)
+    time_column = "time"                  # optional
+    signals = { "crane.payload.swing.y" = "swing_y" }   # model output -> CSV column
+    unit = "deg"                          # unit of the CSV's values (or a table per signal)
+    window = [2.0, 40.0]                  # s, optional (default: the whole run)
+    weight = 1.0                          # per sample (or a table per signal); ~ 1/sigma
+
+    [targets.peak_x]                      # a scalar feature of a run
+    scenario = "paper-slew-50t"
+    feature = "peak"                      # peak (max |signal| over the window),
+                                          # value_at (at `time`), mean (over the window)
+    signal = "crane.payload.swing.x"
+    value = 2.31                          # the measured or reference value, in `unit`
+    unit = "deg"
+    window = [0.0, 150.0]                 # optional; value_at takes time = ... instead
+    weight = 1.0                          # optional; 0: reported, not fitted
+
+    [fit]                                 # optional
+    rel_step = 0.01                       # relative finite-difference step
+    max_evaluations = 40                  # points the optimiser may evaluate (not counting
+                                          # the Jacobians' runs)
+    ftol = 1e-4                           # scipy least_squares tolerances
+    xtol = 1e-4
+    gtol = 1e-8
+
+    [output]                              # optional: complete parameter sets for users
+    sets = { "site-fit-40t" = "paper-slew-50t" }   # new set = that set + the fitted values
+
+Residual of a target: ``weight * (model - measured)`` in the target's unit (for a time
+series, at each CSV time inside the window, the model interpolated linearly between its
+recorded points). Targets whose runs are identical (scenario, set, drives, stop, step)
+share one run per evaluation.
+
+:func:`parse_spec` reads the file and checks its shape; :func:`validate_spec` checks it
+against the SSP and reads the CSVs. Every problem is a :class:`SpecError` whose ``str()`` is
+one line naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..ensemble.spec import DRIVE_KEYS, SpecError, _profile_word, _toml, parameter_types
+
+__all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
+           "validate_spec", "UNITS", "FEATURES"]
+
+#: unit a target may be given in -> (the SI unit of the FMU variable, factor to SI)
+UNITS = {
+    "1": ("1", 1.0), "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "m": ("m", 1.0),
+    "mm": ("m", 1e-3), "cm": ("m", 1e-2), "s": ("s", 1.0), "kg": ("kg", 1.0), "t": ("kg", 1e3),
+    "N": ("N", 1.0), "kN": ("N", 1e3), "N.m": ("N.m", 1.0), "kN.m": ("N.m", 1e3),
+    "m/s": ("m/s", 1.0), "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180),
+    "m/s2": ("m/s2", 1.0),
+}
+FEATURES = ("peak", "value_at", "mean")
+
+_TOP = {"name", "ssp", "step", "output_interval", "parameters", "targets", "fit", "output"}
+_PARAM_KEYS = {"start", "bounds", "log"}
+_RUN_KEYS = {"scenario", "parameter_set", "stop", "set", "drives"}
+_SERIES_KEYS = _RUN_KEYS | {"csv", "time_column", "signals", "unit", "window", "weight"}
+_FEATURE_KEYS = _RUN_KEYS | {"feature", "signal", "value", "unit", "window", "time", "weight"}
+_FIT_KEYS = {"rel_step": 0.01, "max_evaluations": 40, "ftol": 1e-4, "xtol": 1e-4,
+             "gtol": 1e-8}
+
+
+@dataclass
+class Parameter:
+    key: str                       # component.variable
+    start: float
+    low: float
+    high: float
+    log: bool = False
+
+
+@dataclass
+class RunDef:
+    """What one run is: the scenario (or parameter set), its overrides, drives and grid."""
+    scenario: str | None
+    parameter_set: str | None
+    stop: float | None
+    step: float
+    overrides: dict = field(default_factory=dict)
+    drives: dict = field(default_factory=dict)   # "crane.<drive>.rate.cmd" -> profile word
+
+    def key(self) -> str:
+        return json.dumps([self.scenario, self.parameter_set, self.stop, self.step,
+                           sorted(self.overrides.items()), sorted(self.drives.items())])
+
+
+@dataclass
+class Target:
+    name: str
+    kind: str                      # "series" or a feature of FEATURES
+    run: RunDef
+    signals: list[str]             # model outputs (one for a feature)
+    unit: dict[str, str]           # signal -> unit of the measured values
+    weight: dict[str, float]       # signal -> weight
+    window: tuple[float, float] | None = None
+    time: float | None = None      # value_at
+    value: float | None = None     # a feature's measured value (in its unit)
+    csv: Path | None = None
+    time_column: str = "time"
+    columns: dict[str, str] = field(default_factory=dict)     # signal -> CSV column
+    data: dict = field(default_factory=dict)   # after validation: "time" and signal -> array
+
+    def factor(self, signal: str) -> float:
+        return UNITS[self.unit[signal]][1]
+
+
+@dataclass
+class Spec:
+    name: str
+    path: Path | None = None
+    ssp: str | None = None
+    step: float = 0.01
+    output_interval: float = 0.05
+    parameters: list[Parameter] = field(default_factory=list)
+    targets: list[Target] = field(default_factory=list)
+    fit: dict = field(default_factory=lambda: dict(_FIT_KEYS))
+    sets: dict[str, str] = field(default_factory=dict)      # output set -> base set
+
+    def where(self) -> str:
+        return str(self.path) if self.path else self.name
+
+    def relative(self, p: str) -> Path:
+        q = Path(p)
+        return q if q.is_absolute() or self.path is None else self.path.parent / q
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _finite(v) -> bool:
+    return _num(v) and math.isfinite(v)
+
+
+def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
+    """Read a spec (a file, or an already-parsed dict) and check its shape."""
+    path = None
+    if isinstance(source, dict):
+        data, where = source, name or "spec"
+    else:
+        path = Path(source)
+        where = str(path)
+        try:
+            raw = path.read_bytes()
+        except OSError as e:
+            raise SpecError(f"{path}: cannot read ({e.strerror})") from None
+        try:
+            data = _toml().loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise SpecError(f"{path}: not a UTF-8 TOML file") from None
+        except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
+            raise SpecError(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+
+    def err(key, msg):
+        return SpecError(f"{where}: {key}: {msg}")
+
+    unknown = sorted(set(data) - _TOP)
+    if unknown:
+        raise err(unknown[0], f"unknown key; valid: {sorted(_TOP)}")
+    spec = Spec(name=str(data.get("name") or name or (path.stem if path else "calibration")),
+                path=path)
+    for key in ("name", "ssp"):
+        if key in data and not (isinstance(data[key], str) and data[key].strip()):
+            raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    spec.ssp = data.get("ssp")
+    for key in ("step", "output_interval"):
+        if key in data:
+            if not (_finite(data[key]) and data[key] > 0):
+                raise err(key, f"must be a number > 0 (s), got {data[key]!r}")
+            setattr(spec, key, float(data[key]))
+
+    params = data.get("parameters")
+    if not isinstance(params, dict) or not params:
+        raise err("[parameters]", 'name at least one free parameter: [parameters."component.'
+                  'variable"] with start and bounds')
+    for key, p in params.items():
+        label = f'[parameters."{key}"]'
+        if not isinstance(p, dict):
+            raise err(label, "must be a table with start and bounds")
+        extra = sorted(set(p) - _PARAM_KEYS)
+        if extra:
+            raise err(f"{label} {extra[0]}", f"unknown key; valid: {sorted(_PARAM_KEYS)}")
+        b = p.get("bounds")
+        if not (isinstance(b, list) and len(b) == 2 and all(_finite(x) for x in b)):
+            raise err(f"{label} bounds", f"must be [low, high] (two finite numbers), got {b!r}")
+        if not b[0] < b[1]:
+            raise err(f"{label} bounds", f"reversed or empty: low {b[0]!r} must be < high "
+                      f"{b[1]!r}")
+        s = p.get("start")
+        if not _finite(s):
+            raise err(f"{label} start", f"must be a finite number, got {s!r}")
+        if not b[0] <= s <= b[1]:
+            raise err(f"{label} start", f"{s!r} is outside the bounds {b}")
+        lg = p.get("log", False)
+        if not isinstance(lg, bool):
+            raise err(f"{label} log", f"must be true or false, got {lg!r}")
+        if lg and b[0] <= 0:
+            raise err(f"{label} bounds", f"a log-scale parameter needs bounds > 0, got {b}")
+        spec.parameters.append(Parameter(key, float(s), float(b[0]), float(b[1]), lg))
+
+    targets = data.get("targets")
+    if not isinstance(targets, dict) or not targets:
+        raise err("[targets]", "name at least one target: [targets.<name>] with a csv or a "
+                  "feature")
+    for tname, t in targets.items():
+        spec.targets.append(_parse_target(spec, tname, t, err))
+    fit = data.get("fit", {})
+    if not isinstance(fit, dict):
+        raise err("[fit]", "must be a table")
+    for k, v in fit.items():
+        if k not in _FIT_KEYS:
+            raise err(f"[fit] {k}", f"unknown key; valid: {sorted(_FIT_KEYS)}")
+        if k == "max_evaluations":
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise err(f"[fit] {k}", f"must be an integer >= 1, got {v!r}")
+        elif not (_finite(v) and 0 < v < 1):
+            raise err(f"[fit] {k}", f"must be a number in (0, 1), got {v!r}")
+        spec.fit[k] = v
+    out = data.get("output", {})
+    if not isinstance(out, dict):
+        raise err("[output]", "must be a table")
+    extra = sorted(set(out) - {"sets"})
+    if extra:
+        raise err(f"[output] {extra[0]}", "unknown key; valid: ['sets']")
+    sets = out.get("sets", {})
+    if not isinstance(sets, dict):
+        raise err("[output] sets", "must be a table: new set name = base parameter set")
+    for k, v in sets.items():
+        if not (isinstance(v, str) and v) or not _set_name(k):
+            raise err(f'[output] sets "{k}"', "must map a set name (letters, digits, - _) to "
+                      f"a parameter set of the SSP, got {v!r}")
+    if not _set_name(spec.name):
+        raise err("name", f"{spec.name!r}: the fitted set is named after the spec: use "
+                  "letters, digits, - and _")
+    spec.sets = dict(sets)
+    return spec
+
+
+def _set_name(s: str) -> bool:
+    return bool(s) and all(c.isalnum() or c in "-_" for c in s)
+
+
+def _parse_target(spec: Spec, tname: str, t, err) -> Target:
+    label = f"[targets.{tname}]"
+    if not isinstance(t, dict):
+        raise err(label, "must be a table")
+    series = "csv" in t
+    allowed = _SERIES_KEYS if series else _FEATURE_KEYS
+    extra = sorted(set(t) - allowed)
+    if extra:
+        kind = "time series" if series else "feature"
+        raise err(f"{label} {extra[0]}", f"unknown key for a {kind} target; valid: "
+                  f"{sorted(allowed)}")
+    for key in ("scenario", "parameter_set"):
+        if key in t and not (isinstance(t[key], str) and t[key].strip()):
+            raise err(f"{label} {key}", f"must be a non-empty string, got {t[key]!r}")
+    if "scenario" not in t and "parameter_set" not in t:
+        raise err(f"{label} scenario", "give the scenario (or parameter_set) that produces it")
+    stop = t.get("stop")
+    if stop is not None and not (_finite(stop) and stop > 0):
+        raise err(f"{label} stop", f"must be a number > 0 (s), got {stop!r}")
+    over = t.get("set", {})
+    if not isinstance(over, dict):
+        raise err(f"{label} set", "must be a table of component.variable = value")
+    for k, v in over.items():
+        if not (isinstance(v, bool) or _finite(v)):
+            raise err(f'{label} set "{k}"', f"must be a finite number or a boolean, got {v!r}")
+        if k in {p.key for p in spec.parameters}:
+            raise err(f'{label} set "{k}"', "is a free parameter: fit it or fix it, not both")
+    drives = {}
+    dr = t.get("drives", {})
+    if not isinstance(dr, dict):
+        raise err(f"{label} drives", "must be a table: slew/luff/hoist = profile")
+    for k, v in dr.items():
+        full = DRIVE_KEYS.get(k, k)
+        if full not in DRIVE_KEYS.values():
+            raise err(f"{label} drives {k}", f"unknown drive; valid: {sorted(DRIVE_KEYS)}")
+        if _num(v):
+            v = repr(float(v))
+        if not isinstance(v, str):
+            raise err(f"{label} drives {k}", f"must be a number, paper1/paper2 or a CSV "
+                      f"profile, got {v!r}")
+        if not _profile_word(v):
+            f = spec.relative(v.rpartition(":")[0] if ":" in v and not spec.relative(v).exists()
+                              else v)
+            if not f.exists():
+                raise err(f"{label} drives {k}", f"{v!r} is neither a number, paper1/paper2 "
+                          "nor an existing CSV profile")
+            v = str(spec.relative(v))
+        drives[full] = v
+    run = RunDef(t.get("scenario"), t.get("parameter_set"),
+                 float(stop) if stop is not None else None, spec.step, dict(over), drives)
+    window = t.get("window")
+    if window is not None:
+        if not (isinstance(window, list) and len(window) == 2 and all(_finite(x) for x in window)
+                and window[0] < window[1]):
+            raise err(f"{label} window", f"must be [start, end] with start < end (s), got "
+                      f"{window!r}")
+        window = (float(window[0]), float(window[1]))
+
+    def per_signal(key, value, signals, check, what):
+        if isinstance(value, dict):
+            for s in value:
+                if s not in signals:
+                    raise err(f'{label} {key} "{s}"', f"is not one of the target's signals "
+                              f"{signals}")
+            missing = [s for s in signals if s not in value]
+            if missing:
+                raise err(f"{label} {key}", f"no {what} for {missing[0]}")
+            out = dict(value)
+        else:
+            out = {s: value for s in signals}
+        for v in out.values():
+            if not check(v):
+                raise err(f"{label} {key}", f"bad {what} {v!r}")
+        return out
+
+    def unit_ok(u):
+        if not (isinstance(u, str) and u in UNITS):
+            raise err(f"{label} unit", f"unknown unit {u!r}; valid: {sorted(UNITS)}")
+        return True
+
+    def weight_ok(w):
+        return _finite(w) and w >= 0
+
+    if series:
+        cols = t.get("signals")
+        if not (isinstance(cols, dict) and cols and all(isinstance(c, str) and c
+                                                         for c in cols.values())):
+            raise err(f"{label} signals", 'must map model outputs to CSV columns: '
+                      '{ "crane.payload.swing.y" = "swing_y" }')
+        signals = list(cols)
+        if not (isinstance(t["csv"], str) and t["csv"]):
+            raise err(f"{label} csv", f"must be a file name, got {t['csv']!r}")
+        tc = t.get("time_column", "time")
+        if not (isinstance(tc, str) and tc):
+            raise err(f"{label} time_column", f"must be a column name, got {tc!r}")
+        if "unit" not in t:
+            raise err(f"{label} unit", "give the unit of the CSV's values (e.g. deg, mm, rad)")
+        units = per_signal("unit", t["unit"], signals, unit_ok, "unit")
+        weights = per_signal("weight", t.get("weight", 1.0), signals, weight_ok, "weight")
+        return Target(tname, "series", run, signals, units, {k: float(v) for k, v in
+                                                             weights.items()},
+                      window=window, csv=spec.relative(t["csv"]), time_column=tc,
+                      columns=dict(cols))
+    feat = t.get("feature")
+    if feat not in FEATURES:
+        raise err(f"{label} feature", f"give csv (a time series) or feature = one of "
+                  f"{list(FEATURES)}, got {feat!r}")
+    sig = t.get("signal")
+    if not (isinstance(sig, str) and sig):
+        raise err(f"{label} signal", "name the model output (component.variable)")
+    val = t.get("value")
+    if not _finite(val):
+        raise err(f"{label} value", f"must be a finite number (the measured value), got {val!r}")
+    if "unit" not in t:
+        raise err(f"{label} unit", "give the unit of the value (e.g. deg, mm, rad)")
+    unit_ok(t["unit"])
+    w = t.get("weight", 1.0)
+    if not weight_ok(w):
+        raise err(f"{label} weight", f"must be a number >= 0, got {w!r}")
+    tm = t.get("time")
+    if feat == "value_at":
+        if not (_finite(tm) and tm >= 0):
+            raise err(f"{label} time", f"value_at needs time = a number >= 0 (s), got {tm!r}")
+        if window is not None:
+            raise err(f"{label} window", "value_at takes a time, not a window")
+        tm = float(tm)
+    elif tm is not None:
+        raise err(f"{label} time", f"only value_at takes a time; {feat} takes a window")
+    return Target(tname, feat, run, [sig], {sig: t["unit"]}, {sig: float(w)}, window=window,
+                  time=tm, value=float(val))
+
+
+def validate_spec(spec: Spec, system) -> None:
+    """Check ``spec`` against a loaded :class:`~crane_cosim.engine.System`: every free parameter
+    a Real parameter of a component, every run's scenario or parameter set known and its stop
+    a whole number of steps, every signal a variable of its component in a unit compatible
+    with the target's, every CSV readable with the named columns and samples in the window;
+    fills each time-series target's ``data``."""
+    from fmpy import read_model_description
+
+    from ..app.run import check_grid
+    from ..app.scenarios import SCENARIOS
+
+    where = spec.where()
+
+    def err(key, msg):
+        return SpecError(f"{where}: {key}: {msg}")
+
+    types = parameter_types(system)
+    variables = {}
+    for name, comp in system.components.items():
+        md = read_model_description(str(comp.fmu))
+        variables[name] = {v.name: (v.type, getattr(v, "unit", None) or "1", v.causality)
+                           for v in md.modelVariables}
+
+    def check_param(label, key):
+        comp, _, var = key.partition(".")
+        if comp not in types or not var:
+            raise err(label, f"unknown parameter: no component {comp!r}; components: "
+                      f"{sorted(types)}")
+        if var not in types[comp]:
+            import difflib
+
+            close = difflib.get_close_matches(var, types[comp], n=3)
+            hint = f"; did you mean {', '.join(f'{comp}.{c}' for c in close)}?" if close \
+                else f"; {comp}'s parameters: {sorted(types[comp])}"
+            raise err(label, f"unknown parameter {key!r}{hint}")
+        return types[comp][var]
+
+    for p in spec.parameters:
+        typ = check_param(f'[parameters."{p.key}"]', p.key)
+        if typ != "Real":
+            raise err(f'[parameters."{p.key}"]', f"{p.key} is a parameter of type {typ}: only "
+                      "Real parameters can be fitted")
+    for base in spec.sets.values():
+        if base not in system.parameter_sets:
+            raise err("[output] sets", f"the SSP has no parameter set {base!r}; valid: "
+                      f"{sorted(system.parameter_sets)}")
+    for t in spec.targets:
+        label = f"[targets.{t.name}]"
+        r = t.run
+        if r.scenario is not None and r.scenario not in SCENARIOS:
+            raise err(f"{label} scenario", f"unknown scenario {r.scenario!r}; valid: "
+                      f"{sorted(SCENARIOS)}")
+        pset = r.parameter_set or (SCENARIOS[r.scenario].parameter_set if r.scenario else None)
+        if pset not in system.parameter_sets:
+            raise err(f"{label} {'parameter_set' if r.parameter_set else 'scenario'}",
+                      f"the SSP has no parameter set {pset!r}; valid: "
+                      f"{sorted(system.parameter_sets)}")
+        if r.stop is None:
+            r.stop = SCENARIOS[r.scenario].stop_time if r.scenario else (
+                system.stop_time - system.start_time if system.stop_time else None)
+        if r.stop is None:
+            raise err(f"{label} stop", "no stop time: the SSP's default experiment has none")
+        try:
+            check_grid(r.stop, spec.step, spec.output_interval)
+        except ValueError as e:
+            raise err(f"{label} stop", str(e)) from None
+        for k, v in list(r.overrides.items()):
+            typ = check_param(f'{label} set "{k}"', k)
+            if typ == "Real" and _num(v):
+                r.overrides[k] = float(v)
+            elif typ == "Integer" and isinstance(v, int) and not isinstance(v, bool):
+                pass
+            elif not (typ == "Boolean" and isinstance(v, bool)):
+                raise err(f'{label} set "{k}"', f"{k} is a parameter of type {typ}, got {v!r}")
+        for s in t.signals:
+            comp, _, var = s.partition(".")
+            key = f'{label} signals "{s}"' if t.kind == "series" else f"{label} signal"
+            if comp not in variables or var not in variables[comp]:
+                raise err(key, f"{s!r} is not a variable of the system's components "
+                          f"{sorted(variables)}")
+            typ, unit, _ = variables[comp][var]
+            if typ != "Real":
+                raise err(key, f"{s} is of type {typ}: targets compare Real signals")
+            si = UNITS[t.unit[s]][0]
+            if si != unit:
+                raise err(f"{label} unit", f"{t.unit[s]!r} does not measure {s}, whose unit is "
+                          f"{unit!r}")
+        if t.window is not None and not (0 <= t.window[0] and t.window[1] <= r.stop + 1e-9):
+            raise err(f"{label} window", f"{list(t.window)} is not inside the run [0, "
+                      f"{r.stop:g}] s")
+        if t.time is not None and t.time > r.stop + 1e-9:
+            raise err(f"{label} time", f"{t.time:g} s is after the run's stop {r.stop:g} s")
+        if t.kind == "series":
+            t.data = _read_series(t, r.stop, lambda k, m, lb=label: err(f"{lb} {k}", m))
+
+
+def _read_series(t: Target, stop: float, err) -> dict:
+    import numpy as np
+
+    try:
+        with open(t.csv, newline="", encoding="utf-8-sig") as f:
+            rows = list(csv.reader(f))
+    except OSError as e:
+        raise err("csv", f"{t.csv}: cannot read ({e.strerror})") from None
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise err("csv", f"{t.csv}: not a CSV text file ({type(e).__name__})") from None
+    if len(rows) < 2:
+        raise err("csv", f"{t.csv}: needs a header and at least one row")
+    header = [h.strip() for h in rows[0]]
+    if t.time_column not in header:
+        raise err("time_column", f"no column {t.time_column!r} in {t.csv.name}; columns: "
+                  f"{header}")
+    for s, c in t.columns.items():
+        if c not in header:
+            raise err(f'signals "{s}"', f"no column {c!r} in {t.csv.name}; columns: {header}")
+    idx = {c: header.index(c) for c in [t.time_column, *t.columns.values()]}
+    cols = {c: [] for c in idx}
+    for n, r in enumerate(rows[1:], start=2):
+        if not r:
+            continue
+        for c, i in idx.items():
+            try:
+                v = float(r[i])
+            except (ValueError, IndexError):
+                raise err("csv", f"{t.csv.name}, line {n}: column {c!r} is not a number") \
+                    from None
+            if not math.isfinite(v):
+                raise err("csv", f"{t.csv.name}, line {n}: column {c!r} is not finite ({v!r})")
+            cols[c].append(v)
+    time = np.asarray(cols[t.time_column])
+    if np.any(np.diff(time) <= 0):
+        raise err("csv", f"{t.csv.name}: the {t.time_column!r} column must increase strictly")
+    lo, hi = t.window if t.window is not None else (0.0, stop)
+    keep = (time >= lo - 1e-9) & (time <= min(hi, stop) + 1e-9)
+    if not np.any(keep):
+        raise err("window", f"no sample of {t.csv.name} in [{lo:g}, {min(hi, stop):g}] s")
+    out = {"time": time[keep]}
+    for s, c in t.columns.items():
+        out[s] = np.asarray(cols[c])[keep]
+    return out

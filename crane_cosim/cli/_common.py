@@ -1,0 +1,116 @@
+"""What the command groups share: values as written on the command line, signals that end
+a run at the next step, and the ``--faults``/``--checkpoint``/``--resume`` wiring."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..app.errors import UsageError
+
+__all__ = ["UsageError", "value", "Interrupts", "names", "holds_scenario",
+           "faults_and_checkpoints"]
+
+
+def value(text: str):
+    """An override's value as written: an integer literal stays an int (the FMU refuses it
+    for a Real if it must), a number a float, true/false a bool."""
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        return float(t)
+    except ValueError:
+        pass
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    raise UsageError(f"--set value {text!r} is not a number or true/false")
+
+
+class Interrupts:
+    """SIGINT and SIGTERM set a flag instead of raising inside whatever code runs (the FMUs'
+    included); a step hook ends the run at the next step, so every row so far is kept, every
+    FMU freed, every temporary folder removed. Exit 130 (Ctrl-C) or 143 (SIGTERM)."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __enter__(self):
+        import signal
+
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:                    # not the main thread
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:               # a second Ctrl-C: give up at once
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def hook(self, execution) -> bool:
+        return self.signal is None
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    @property
+    def exit_code(self) -> int:
+
+        return 128 + int(self.signal) if self.signal is not None else 0
+
+
+def names(text):
+    return [n.strip() for n in text.split(",") if n.strip()] if text is not None else None
+
+
+def holds_scenario(ssp: str, name: str) -> bool:
+    """Whether the SSP ``ssp`` can run the scenario ``name`` (it has the scenario's parameter
+    set and driven component, whose driven inputs are open): the project's own SSP, wherever
+    it was copied."""
+    from ..app.scenarios import get_scenario
+    from ..engine.system import load_system
+
+    sc = get_scenario(name)
+    system = load_system(Path(ssp))
+    try:
+        connected = {(c.target, c.input) for c in system.connections}
+        return (sc.parameter_set in system.parameter_sets and sc.driven in system.components
+                and not any((sc.driven, k) in connected for k in sc.drives))
+    finally:
+        system.close()
+
+
+def faults_and_checkpoints(a):
+    """The manipulators and flag columns of ``--faults``, the ``--checkpoint`` writer and the
+    ``--resume`` reader (the checkpoint is read and verified here, before anything runs)."""
+    manipulators, extra, checkpoint, resume = [], [], None, None
+    if a.fault_columns and not a.faults:
+        raise UsageError("--fault-columns needs --faults FILE")
+    if a.checkpoint_every is not None and not a.checkpoint:
+        raise UsageError("--checkpoint-every needs --checkpoint FILE")
+    if a.faults:
+        from ..app.run import default_ssp
+        from ..faults import build_manipulators, load_schedule, system_interface
+
+        schedule = load_schedule(a.faults)
+        variables, connected = system_interface(a.ssp or default_ssp())
+        manipulators = build_manipulators(schedule, variables, connected)
+        if a.fault_columns:
+            extra = schedule.columns()
+    if a.resume:
+        from ..app.checkpoint import Resume
+
+        resume = Resume(a.resume)
+    if a.checkpoint:
+        from ..app.checkpoint import Checkpointer
+
+        checkpoint = Checkpointer(a.checkpoint, a.checkpoint_every)
+    return manipulators, extra, checkpoint, resume

@@ -1,0 +1,331 @@
+"""The sweep spec: a TOML file naming the base case and its variations.
+
+::
+
+    scenario = "paper-wind-10t"      # or parameter_set = "..." with [drives] as in `run`
+    stop = 60.0                      # s, optional (default: the scenario's)
+    step = 0.01                      # s, optional communication step
+    [grid]                           # cartesian product; keys are component.variable
+    "crane.payload.mass" = [10000.0, 30000.0]
+    "wind.mean.speed" = [5.0, 12.0]
+    [seeds]
+    count = 2                        # each sample replicated over wind seeds 1..count
+                                     # (or list = [3, 7, 11])
+    [lhs]                            # optional, instead of or beside [grid]
+    n = 20
+    seed = 1
+    "wind.mean.direction" = [0.0, 1.5708]   # bounds, in the FMU's unit (rad)
+    [set]                            # optional fixed overrides for every sample
+    "wind.onset.time" = 0.0
+    [drives]                         # optional: slew/luff/hoist (or crane.<x>.rate.cmd)
+    slew = "paper1"                  # a number (rad/s) or paper1/paper2
+
+:func:`parse_spec` reads the file and checks its shape; :func:`validate_spec` checks it
+against the SSP (every key a parameter of a component, values of the parameter's type).
+Every problem is a :class:`SpecError` with one line naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS"]
+
+#: the parameter the [seeds] table varies
+SEED_KEY = "wind.seed"
+#: short drive names -> the crane's inputs
+DRIVE_KEYS = {"slew": "crane.slew.rate.cmd", "luff": "crane.luff.rate.cmd",
+              "hoist": "crane.hoist.rate.cmd"}
+_TOP = {"scenario", "parameter_set", "stop", "step", "ssp", "grid", "lhs", "seeds", "set",
+        "drives", "name"}
+
+
+class SpecError(ValueError):
+    """A bad spec: ``str()`` is one line naming the file and the key."""
+
+
+def _toml():
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:                                          # pragma: no cover - Python 3.10
+        try:
+            import tomli as tomllib
+        except ImportError:
+            raise SpecError("reading a sweep spec on Python 3.10 needs tomli: "
+                            "pip install 'crane-cosim[ensemble]'") from None
+    return tomllib
+
+
+@dataclass
+class Lhs:
+    n: int
+    seed: int
+    bounds: dict[str, tuple[float, float]]
+
+
+@dataclass
+class Spec:
+    """A parsed spec. ``grid``: key -> values; ``lhs``: Latin hypercube or None;
+    ``seeds``: wind seeds or None (the parameter set's own seed); ``fixed``: overrides of
+    every sample; ``drives``: ``"crane.<drive>.rate.cmd"`` -> profile word."""
+    name: str
+    path: Path | None = None
+    scenario: str | None = None
+    parameter_set: str | None = None
+    stop: float | None = None
+    step: float = 0.01
+    ssp: str | None = None
+    grid: dict[str, list] = field(default_factory=dict)
+    lhs: Lhs | None = None
+    seeds: list[int] | None = None
+    fixed: dict[str, object] = field(default_factory=dict)
+    drives: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def varied(self) -> list[str]:
+        """The varied keys, in the order of the table's columns (grid, then lhs)."""
+        return list(self.grid) + (list(self.lhs.bounds) if self.lhs else [])
+
+    def where(self) -> str:
+        return str(self.path) if self.path else self.name
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
+    """Read a spec file (or an already-parsed dict) and check its shape: known keys, types,
+    non-empty lists, ordered bounds. The keys' meaning is checked by :func:`validate_spec`."""
+    path = None
+    if isinstance(source, dict):
+        data = source
+        where = name or "spec"
+    else:
+        path = Path(source)
+        where = str(path)
+        try:
+            raw = path.read_bytes()
+        except OSError as e:
+            raise SpecError(f"{path}: cannot read ({e.strerror})") from None
+        try:
+            data = _toml().loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise SpecError(f"{path}: not a UTF-8 TOML file") from None
+        except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
+            raise SpecError(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+
+    def err(key, msg):
+        return SpecError(f"{where}: {key}: {msg}")
+
+    unknown = sorted(set(data) - _TOP)
+    if unknown:
+        raise err(unknown[0], f"unknown key; valid: {sorted(_TOP)}")
+    spec = Spec(name=str(data.get("name") or name or (path.stem if path else "sweep")),
+                path=path)
+    for key in ("scenario", "parameter_set", "ssp", "name"):
+        if key in data and not (isinstance(data[key], str) and data[key].strip()):
+            raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    spec.scenario = data.get("scenario")
+    spec.parameter_set = data.get("parameter_set")
+    spec.ssp = data.get("ssp")
+    if spec.scenario is None and spec.parameter_set is None:
+        raise err("scenario", "give a scenario or a parameter_set")
+    for key in ("stop", "step"):
+        if key in data:
+            v = data[key]
+            if not (_num(v) and math.isfinite(v) and v > 0):
+                raise err(key, f"must be a number > 0 (s), got {v!r}")
+            setattr(spec, key, float(v))
+
+    def table(key):
+        t = data.get(key)
+        if t is not None and not isinstance(t, dict):
+            raise err(f"[{key}]", f"must be a table, got {type(t).__name__}")
+        return t
+
+    grid = table("grid")
+    if grid is not None:
+        if not grid:
+            raise err("[grid]", "empty: name at least one parameter with a list of values")
+        for k, vals in grid.items():
+            if not isinstance(vals, list):
+                raise err(f'[grid] "{k}"', f"must be a list of values, got {vals!r}")
+            if not vals:
+                raise err(f'[grid] "{k}"', "empty list: give at least one value")
+            for v in vals:
+                if not (isinstance(v, (bool, int, float))):
+                    raise err(f'[grid] "{k}"', f"values must be numbers or booleans, got {v!r}")
+                if _num(v) and not math.isfinite(v):
+                    raise err(f'[grid] "{k}"', f"values must be finite, got {v!r}")
+            if len(set(map(repr, vals))) != len(vals):
+                raise err(f'[grid] "{k}"', f"repeated value in {vals}")
+        spec.grid = dict(grid)
+    lhs = table("lhs")
+    if lhs is not None:
+        n, seed = lhs.get("n"), lhs.get("seed", 0)
+        if not (_int(n) and n >= 1):
+            raise err("[lhs] n", f"must be an integer >= 1, got {n!r}")
+        if not (_int(seed) and seed >= 0):
+            raise err("[lhs] seed", f"must be an integer >= 0, got {seed!r}")
+        bounds = {}
+        for k, b in lhs.items():
+            if k in ("n", "seed"):
+                continue
+            if not (isinstance(b, list) and len(b) == 2 and all(_num(x) for x in b)
+                    and all(math.isfinite(x) for x in b)):
+                raise err(f'[lhs] "{k}"', f"must be bounds [low, high] (two numbers), got {b!r}")
+            if not b[0] < b[1]:
+                raise err(f'[lhs] "{k}"', f"bounds reversed or empty: low {b[0]!r} must be "
+                          f"< high {b[1]!r}")
+            if k in spec.grid:
+                raise err(f'[lhs] "{k}"', "also in [grid]: vary a parameter in one table")
+            bounds[k] = (float(b[0]), float(b[1]))
+        if not bounds:
+            raise err("[lhs]", "no parameter bounds: add \"component.variable\" = [low, high]")
+        spec.lhs = Lhs(n, seed, bounds)
+    seeds = table("seeds")
+    if seeds is not None:
+        extra = sorted(set(seeds) - {"count", "list"})
+        if extra:
+            raise err(f"[seeds] {extra[0]}", "unknown key; valid: count, list")
+        if ("count" in seeds) == ("list" in seeds):
+            raise err("[seeds]", "give exactly one of count or list")
+        if "count" in seeds:
+            c = seeds["count"]
+            if not (_int(c) and c >= 1):
+                raise err("[seeds] count", f"must be an integer >= 1, got {c!r}")
+            spec.seeds = list(range(1, c + 1))
+        else:
+            lst = seeds["list"]
+            if not (isinstance(lst, list) and lst and all(_int(s) and s >= 0 for s in lst)):
+                raise err("[seeds] list", f"must be a non-empty list of integers >= 0, got "
+                          f"{lst!r}")
+            if len(set(lst)) != len(lst):
+                raise err("[seeds] list", f"repeated seed in {lst}")
+            spec.seeds = list(lst)
+        if SEED_KEY in spec.varied:
+            raise err("[seeds]", f"{SEED_KEY} is also varied in [grid] or [lhs]")
+    if grid is None and lhs is None and seeds is None:
+        raise err("[grid]", "nothing to vary: give [grid], [lhs] or [seeds]")
+    fixed = table("set") or {}
+    for k, v in fixed.items():
+        if not (isinstance(v, (bool, int, float)) and (not _num(v) or math.isfinite(v))):
+            raise err(f'[set] "{k}"', f"must be a finite number or a boolean, got {v!r}")
+        if k in spec.varied or (k == SEED_KEY and spec.seeds):
+            raise err(f'[set] "{k}"', "also varied: fix or vary a parameter, not both")
+    spec.fixed = dict(fixed)
+    drives = table("drives") or {}
+    for k, v in drives.items():
+        full = DRIVE_KEYS.get(k, k)
+        if full not in DRIVE_KEYS.values():
+            raise err(f"[drives] {k}", f"unknown drive; valid: {sorted(DRIVE_KEYS)}")
+        if _num(v):
+            v = repr(float(v))
+        if not isinstance(v, str) or not _profile_word(v):
+            raise err(f"[drives] {k}", f"must be a number (rad/s or m/s) or paper1/paper2, got "
+                      f"{v!r}")
+        spec.drives[full] = v
+    return spec
+
+
+def _profile_word(v: str) -> bool:
+    if v.strip().lower() in ("paper1", "paper2"):
+        return True
+    try:
+        return math.isfinite(float(v))
+    except ValueError:
+        return False
+
+
+def validate_spec(spec: Spec, system) -> None:
+    """Check ``spec`` against a loaded :class:`~crane_cosim.engine.System` and coerce its values
+    to the parameters' types (an integer literal for a Real becomes a float): every key a
+    parameter of a component, Real for [lhs], Integer for the seed; the scenario or
+    parameter set known; the stop time a whole number of steps."""
+    from ..app.run import check_grid
+    from ..app.scenarios import SCENARIOS
+
+    where = spec.where()
+
+    def err(key, msg):
+        return SpecError(f"{where}: {key}: {msg}")
+
+    if spec.scenario is not None and spec.scenario not in SCENARIOS:
+        raise err("scenario", f"unknown scenario {spec.scenario!r}; valid: {sorted(SCENARIOS)}")
+    pset = spec.parameter_set or (SCENARIOS[spec.scenario].parameter_set if spec.scenario
+                                  else None)
+    if pset is not None and pset not in system.parameter_sets:
+        raise err("parameter_set" if spec.parameter_set else "scenario",
+                  f"the SSP has no parameter set {pset!r}; valid: "
+                  f"{sorted(system.parameter_sets)}")
+    stop = spec.stop if spec.stop is not None else (
+        SCENARIOS[spec.scenario].stop_time if spec.scenario else
+        (system.stop_time - system.start_time if system.stop_time else None))
+    if stop is None:
+        raise err("stop", "no stop time: the SSP's default experiment has none")
+    try:
+        check_grid(stop, spec.step, spec.step)
+    except ValueError as e:
+        raise err("stop", str(e)) from None
+    spec.stop = stop
+    types = parameter_types(system)
+
+    def coerce(table, key, value):
+        comp, _, var = key.partition(".")
+        label = f'[{table}] "{key}"' if table else key
+        if comp not in types or not var:
+            raise err(label, f"unknown parameter: no component {comp!r}; components: "
+                      f"{sorted(types)}")
+        if var not in types[comp]:
+            import difflib
+
+            close = difflib.get_close_matches(var, types[comp], n=3)
+            hint = f"; did you mean {', '.join(f'{comp}.{c}' for c in close)}?" if close \
+                else f"; {comp}'s parameters: {sorted(types[comp])}"
+            raise err(label, f"unknown parameter {key!r}{hint}")
+        typ = types[comp][var]
+        if typ == "Real" and _num(value):
+            return float(value)
+        if typ == "Integer" and _int(value):
+            if not -2**31 <= value < 2**31:
+                raise err(label, f"{value!r} does not fit an FMI Integer (32 bits)")
+            return value
+        if typ == "Boolean" and isinstance(value, bool):
+            return value
+        raise err(label, f"{key} is a parameter of type {typ}, got {value!r} "
+                  f"({type(value).__name__})")
+
+    spec.grid = {k: [coerce("grid", k, v) for v in vals] for k, vals in spec.grid.items()}
+    if spec.lhs:
+        for k in spec.lhs.bounds:
+            coerce("lhs", k, 0.0)
+            if types[k.partition(".")[0]][k.partition(".")[2]] != "Real":
+                raise err(f'[lhs] "{k}"', "a Latin hypercube varies Real parameters only")
+    spec.fixed = {k: coerce("set", k, v) for k, v in spec.fixed.items()}
+    if spec.seeds is not None:
+        coerce("seeds", SEED_KEY, spec.seeds[0])
+        for s in spec.seeds:
+            coerce("seeds", SEED_KEY, s)
+    for key in spec.drives:
+        comp, _, var = key.partition(".")
+        if comp not in system.components:
+            raise err(f"[drives] {key}", f"the SSP has no component {comp!r}")
+
+
+def parameter_types(system) -> dict[str, dict[str, str]]:
+    """``{component: {parameter: type}}`` from the FMUs' model descriptions."""
+    from fmpy import read_model_description
+
+    out = {}
+    for name, comp in system.components.items():
+        md = read_model_description(str(comp.fmu))
+        out[name] = {v.name: v.type for v in md.modelVariables if v.causality == "parameter"}
+    return out

@@ -1,0 +1,539 @@
+"""The HIL bench: the wiring behind ``crane-cosim hil``.
+
+One :class:`~crane_cosim.engine.Execution` of the SSP at the frame as communication step, with
+
+* the clock: :class:`~.pacer.RealTimePacer` (frame ``k`` due at ``T0 + k frame/factor``);
+* manipulators: :class:`~.bridge.CommandSource` (the command inputs from UDP, sampled at
+  each step start) and :class:`~.watchdog.Watchdog` (input filter: the safe stop);
+* observers: :class:`~.bridge.StateSender` (every frame, one state datagram) and the CSV
+  (:class:`~crane_cosim.engine.observers.CsvRecorder`, the scenario's columns as ``crane-cosim
+  run`` records them, plus the commands, the bench signals and ``wall_clock``, the
+  wall-clock time of the frame start in s since the Unix epoch);
+* step hooks: the live status line (stderr, once a second of wall-clock time) and the stop
+  request (Ctrl-C, ``--duration``).
+
+Nothing here loops over steps: :meth:`Execution.simulate_until` runs the frames.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import math
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .bridge import BENCH_SIGNALS, CommandSource, StateSender, describe, parse_address
+from .pacer import OverrunLimit, RealTimePacer
+from .watchdog import Watchdog
+
+__all__ = ["BenchOptions", "run_bench", "describe_bench", "DEFAULT_COMMANDS",
+           "DEFAULT_STATES", "DEFAULT_LISTEN", "signal_table", "check_lists"]
+
+DEFAULT_LISTEN = "127.0.0.1:50013"
+DEFAULT_COMMANDS = ["crane.slew.rate.cmd", "crane.luff.rate.cmd", "crane.hoist.rate.cmd"]
+DEFAULT_STATES = [
+    "crane.slew.angle", "crane.slew.rate", "crane.luff.angle", "crane.rope.length",
+    "crane.payload.swing.x", "crane.payload.swing.y",
+    "crane.payload.pos.x", "crane.payload.pos.y", "crane.payload.pos.z", "crane.payload.offset",
+    "crane.boom.head.deflection.x", "crane.boom.head.deflection.y",
+    "crane.boom.head.deflection.z", "crane.rope.tension",
+    "wind.head.speed", "wind.payload.speed", "bench.watchdog", "bench.status"]
+
+
+@dataclass
+class BenchOptions:
+    target: str = "paper-slew-50t"          # scenario or parameter set
+    frame: float = 0.01
+    factor: float = 1.0
+    duration: float | None = None          # simulated seconds; None: until stopped
+    listen: str = DEFAULT_LISTEN
+    send: str = "auto"
+    commands: list = field(default_factory=lambda: list(DEFAULT_COMMANDS))
+    states: list = field(default_factory=lambda: list(DEFAULT_STATES))
+    command_timeout: float = 0.2
+    latch: bool = False
+    max_overruns: int = 100
+    stats_json: str | None = None
+    out: str = "results"
+    ssp: str | None = None
+    spin: float = 0.001
+    output_interval: float | None = None   # None: every frame
+    status: bool = True                    # the live status line
+    plot: bool = True
+    opcua: object = None                   # an .opcua.OpcuaConfig (--opcua ...)
+    faults: str | None = None              # fault schedule (TOML)
+    checkpoint: str | None = None          # write a checkpoint here on Ctrl-C/SIGTERM/end
+    resume: object = None                  # a crane_cosim.app.checkpoint.Resume
+
+
+def signal_table(system) -> tuple[dict, set]:
+    """``{"component.variable": (causality, unit, description)}`` of every Real variable
+    of the system's FMUs plus the bench signals, and the set of connected inputs."""
+    from fmpy import read_model_description
+
+    table = {}
+    for comp in system.components.values():
+        md = read_model_description(str(comp.fmu))
+        for v in md.modelVariables:
+            if v.type == "Real":
+                try:
+                    start = float(v.start) if v.start is not None else 0.0
+                except (TypeError, ValueError):
+                    start = 0.0
+                table[f"{comp.name}.{v.name}"] = (v.causality, getattr(v, "unit", None) or "",
+                                                  v.description or "", start)
+    for n, (unit, desc) in BENCH_SIGNALS.items():
+        table[n] = ("bench", unit, desc, 0.0)
+    connected = {f"{c.target}.{c.input}" for c in system.connections}
+    return table, connected
+
+
+def check_lists(commands, states, table, connected) -> None:
+    """ValueError (one line) for a bad signal list."""
+    if not commands:
+        raise ValueError("--commands: the list is empty")
+    if not states:
+        raise ValueError("--states: the list is empty")
+    for what, names in (("--commands", commands), ("--states", states)):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"{what}: {dup} named more than once")
+        unknown = [n for n in names if n not in table]
+        if unknown:
+            raise ValueError(f"{what}: unknown signal(s) {unknown} (see `crane-cosim list "
+                             "variables`; bench signals: "
+                             f"{', '.join(BENCH_SIGNALS)})")
+    for n in commands:
+        if table[n][0] != "input":
+            raise ValueError(f"--commands: {n} is not an input (it is a {table[n][0]})")
+        if n in connected:
+            raise ValueError(f"--commands: {n} is connected inside the system")
+    for n in states:
+        if table[n][0] == "input":
+            raise ValueError(f"--states: {n} is an input (states are outputs or bench "
+                             "signals; commands go in --commands)")
+        if table[n][0] not in ("output", "bench"):
+            raise ValueError(f"--states: {n} is a {table[n][0]}, not an output")
+
+
+def _target(system, target):
+    from ..app.scenarios import DEFAULT_RECORD, SCENARIOS
+
+    if target in SCENARIOS:
+        sc = SCENARIOS[target]
+        return sc.parameter_set, list(sc.record)
+    if target in system.parameter_sets:
+        return target, [f"{c}.{v}" for c, v in DEFAULT_RECORD]
+    raise ValueError(f"unknown scenario or parameter set {target!r}; scenarios: "
+                     f"{sorted(SCENARIOS)}; parameter sets: {sorted(system.parameter_sets)}")
+
+
+def _ssp(opts):
+    if opts.ssp:
+        return Path(opts.ssp)
+    from ..app.run import default_ssp
+
+    return default_ssp(quiet=True)
+
+
+def describe_bench(opts: BenchOptions) -> dict:
+    from ..engine.system import load_system
+
+    system = load_system(_ssp(opts))
+    try:
+        table, connected = signal_table(system)
+        check_lists(opts.commands, opts.states, table, connected)
+        return describe(opts.commands, opts.states, table)
+    finally:
+        system.close()
+
+
+class _BenchCsv:
+    """Observer: the CSV rows with the bench columns and ``wall_clock`` appended."""
+
+    def __init__(self, rec, bench, pacer, flags=()):
+        self.rec, self.bench, self.pacer = rec, bench, pacer
+        self.extra = [*BENCH_SIGNALS, *flags]
+
+    def start(self, columns):
+        self.rec.start([*columns, *self.extra, "wall_clock"])
+
+    def sample(self, t, row):
+        b = self.bench
+        self.rec.sample(t, [*row, *(b(n) for n in self.extra),
+                            self.pacer.last_start_wall_ns * 1e-9])
+
+    def finish(self):
+        self.rec.finish()
+
+
+def _valid_options(opts):
+    for name, v in (("--frame", opts.frame), ("--factor", opts.factor),
+                    ("--command-timeout", opts.command_timeout)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} {v!r} must be a finite number > 0")
+    if opts.duration is not None and not (math.isfinite(opts.duration) and opts.duration > 0):
+        raise ValueError(f"--duration {opts.duration!r} must be a finite number > 0")
+    if opts.max_overruns < 0:
+        raise ValueError(f"--max-overruns {opts.max_overruns} must be >= 0 (0: never stop)")
+    if not (math.isfinite(opts.spin) and opts.spin >= 0):
+        raise ValueError(f"--spin {opts.spin!r} must be >= 0")
+
+
+def _bind(addr_text, what):
+    host, port = parse_address(addr_text, what)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, port))
+    except OSError as e:
+        sock.close()
+        raise ValueError(f"{what} {addr_text}: cannot bind ({e.strerror})") from None
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    return sock
+
+
+def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
+    """Run the bench; returns the exit status (0 done or stopped, 1 refusal or overruns).
+    ``stop()``: True when the run should end (Ctrl-C). ValueError/KeyError/OSError: bad
+    usage (the CLI's exit 2)."""
+    from ..engine.execution import Execution
+    from ..engine.observers import CsvRecorder
+    from ..engine.slaves import SlaveError
+    from ..engine.system import load_system
+
+    out = out or sys.stdout
+    err = err or sys.stderr
+    _valid_options(opts)
+    if opts.opcua is not None:                # decided before anything binds
+        from .opcua import check_security, require_asyncua
+
+        require_asyncua()
+        check_security(opts.opcua)
+    schedule = None
+    if opts.faults:
+        from ..faults import load_schedule
+
+        schedule = load_schedule(opts.faults)
+    sock = _bind(opts.listen, "--listen")
+    try:
+        dest = None if opts.send == "auto" else parse_address(opts.send, "--send")
+        system = load_system(_ssp(opts))
+        try:
+            table, connected = signal_table(system)
+            faults = _faults(schedule, table, connected) if schedule is not None else None
+            check_lists(opts.commands, opts.states, table, connected)
+            pset, record = _target(system, opts.target)
+            n_every = 1
+            if opts.output_interval is not None:
+                n_every = round(opts.output_interval / opts.frame)
+                if n_every < 1 or abs(n_every * opts.frame - opts.output_interval) > 1e-9:
+                    raise ValueError(f"--output-interval {opts.output_interval:g} s must be a "
+                                     f"whole number of frames {opts.frame:g} s")
+            pacer = RealTimePacer(opts.factor, opts.spin, opts.max_overruns)
+            ex = Execution.from_ssp(system, step=opts.frame, parameter_set=pset, clock=pacer)
+        except BaseException:
+            system.close()
+            raise
+        with ex:
+            initial = [table[n][3] for n in opts.commands]
+            return _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err,
+                        CsvRecorder, SlaveError, initial, table, faults, pset)
+    finally:
+        sock.close()
+
+
+def _faults(schedule, table, connected):
+    """The fault schedule for the bench: its manipulators (``drop`` faults excluded: the
+    bench applies them to its datagrams), the drop decisions per target and the flags;
+    the flags ``fault.<name>`` join the signal table (a state list may name them)."""
+    from ..faults import DropCommandsFault, DropDecision, build_manipulators
+
+    variables = {n: (c, "Real") for n, (c, *_rest) in table.items() if c != "bench"}
+    mans = build_manipulators(schedule, variables, connected, drop_states="skip")
+    drops = {"commands": [], "states": []}
+    for f in schedule:
+        if f.kind == "drop":
+            drops[f.target].append((f, DropDecision(f.params["fraction"], f.params["seed"])))
+    flags = dict(schedule.columns())
+    for name in flags:
+        table[name] = ("bench", "1", "1.0 while the fault is active, else 0.0", 0.0)
+    return {"manipulators": [m for m in mans if not isinstance(m, DropCommandsFault)],
+            "drops": drops, "flags": flags, "schedule": schedule}
+
+
+def _dropper(entries, h):
+    """``drop(t)``: True when a drop fault active at ``t`` loses frame ``round(t / h)``."""
+    if not entries:
+        return None
+
+    def drop(t, _h=None):
+        k = round(t / h)
+        return any(f.active(t) and d.drops(k) for f, d in entries)
+    return drop
+
+
+def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecorder,
+         SlaveError, initial, table, faults, pset) -> int:
+    source = CommandSource(sock, opts.commands, initial)
+    wd = Watchdog(source, opts.command_timeout, opts.latch)
+    status = {"bench.status": 0.0}
+    flags = faults["flags"] if faults else {}
+    now = {"t": ex.start_time}
+
+    def bench_value(name):
+        if name == "bench.watchdog":
+            return 1.0 if wd.engaged else 0.0
+        if name == "bench.status":
+            return status["bench.status"]
+        if name == "bench.time":
+            return now["t"]
+        if name in flags:
+            return flags[name](now["t"])
+        return float(source.seq)
+
+    sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags)
+    if faults:
+        source.drop = _dropper(faults["drops"]["commands"], opts.frame)
+        sender.drop = _dropper(faults["drops"]["states"], opts.frame)
+    resume = opts.resume
+    gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
+    ex.add_manipulator(source)
+    ex.add_manipulator(wd)
+    for m in (faults["manipulators"] if faults else []):
+        ex.add_manipulator(m)
+    ex.add_observer(_Clock(now), [record[0]], 1)
+    ex.add_observer(gate(sender), sender.columns or [record[0]], 1)  # (bench only: any)
+    label = f"hil-{opts.target}"
+    cols = list(record) + [c for c in opts.commands if c not in record]
+    csv_rec = CsvRecorder(Path(opts.out) / f"{label}.csv")
+    ex.add_observer(gate(_BenchCsv(csv_rec, bench_value, pacer, list(flags)), csv_rec), cols,
+                    n_every)
+    t_end = ex.start_time + (opts.duration if opts.duration is not None else 1e9 * opts.frame)
+    ckpt = None
+    if opts.checkpoint or resume is not None:
+        from ..app.checkpoint import Checkpointer
+
+        options = {"bench": opts.target, "parameter_set": pset, "frame": opts.frame,
+                   "commands": list(opts.commands), "csv_columns": [*cols, *flags],
+                   "output_interval": n_every * opts.frame}
+        if resume is not None:
+            resume.check(ex, options, t_end)
+        if opts.checkpoint:
+            ckpt = Checkpointer(opts.checkpoint)
+            ckpt.attach(ex, options, csv_rec)
+    server = None
+    if opts.opcua is not None:
+        from .opcua import ALWAYS, OpcuaServer
+
+        names = list(dict.fromkeys([*opts.commands, *opts.states, *ALWAYS]))
+        units = {**{n: (u, d) for n, (c, u, d, *_r) in table.items()},
+                 "bench.time": ("s", "simulation time of the last frame")}
+        signals = [(n, *units[n], n in opts.commands) for n in names]
+        rate = opts.opcua.rate
+        period = 1.0 / rate if rate else opts.frame / opts.factor
+        server = OpcuaServer(opts.opcua, signals, period, out)
+        publisher = server.publisher = _Publisher(server, names, bench_value,
+                                                  set(flags) | {"bench.time"})
+        ex.add_observer(gate(publisher), publisher.columns, 1)
+        server.start()
+        source.feed = server.take_commands
+    # the server thread shares the GIL: a switch interval well below --spin bounds how long
+    # the frame's thread waits for it when its sleep ends (5 ms by default)
+    switch = sys.getswitchinterval()
+    if server is not None:
+        sys.setswitchinterval(min(switch, 2e-4))
+    try:
+        return _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd,
+                     status, sender, csv_rec, t_end, ckpt, resume, server, faults)
+    finally:
+        sys.setswitchinterval(switch)
+        if server is not None:
+            server.stop()
+
+
+class _Clock:
+    """Observer (first, every frame): the time of the frame the others are about to see."""
+
+    def __init__(self, now):
+        self.now = now
+
+    def start(self, columns):
+        pass
+
+    def sample(self, t, row):
+        self.now["t"] = t
+
+    def finish(self):
+        pass
+
+
+class _Publisher:
+    """Observer (every frame): the OPC UA snapshot (commands, states, bench nodes) into the
+    server's single-slot mailbox."""
+
+    def __init__(self, server, names, bench, local):
+        from .bridge import BENCH_SIGNALS
+
+        self.server, self.names, self.bench = server, names, bench
+        local = set(local) | set(BENCH_SIGNALS)
+        self.columns = [n for n in names if n not in local]
+        self._fmu = [i for i, n in enumerate(names) if n not in local]
+        self._local = [(i, n) for i, n in enumerate(names) if n in local]
+        self.row = [0.0] * len(names)
+
+    def start(self, columns):
+        pass
+
+    def sample(self, t, values):
+        row = self.row
+        for i, v in zip(self._fmu, values):
+            row[i] = v
+        self.refresh()
+
+    def refresh(self):
+        row, bench = self.row, self.bench
+        for i, n in self._local:
+            row[i] = bench(n)
+        self.server.publish(tuple(row))
+
+    def finish(self):
+        pass
+
+
+def _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd, status,
+          sender, csv_rec, t_end, ckpt, resume, server, faults) -> int:
+    host, port = sock.getsockname()
+    print(f"hil: listening on {host}:{port}, states to "
+          f"{'auto' if dest is None else f'{dest[0]}:{dest[1]}'}; frame {opts.frame:g} s, "
+          f"factor {opts.factor:g}; recording {csv_rec.path}", file=out, flush=True)
+    if server is not None:
+        sec = ("Basic256Sha256 SignAndEncrypt, user name/password" if opts.opcua.secure else
+               "no security, anonymous" + (" (--insecure)" if opts.opcua.insecure else ""))
+        print(f"hil: OPC UA on {opts.opcua.url} (namespace {server.ns} = urn:crane-cosim; "
+              f"{sec})", file=out, flush=True)
+    if faults:
+        print(f"hil: faults {', '.join(faults['schedule'].names())} from {opts.faults}",
+              file=out, flush=True)
+    wall = {"next": 0}
+
+    def status_line(ex_):
+        now = time.monotonic_ns()
+        if now >= wall["next"]:
+            if wall["next"] and opts.status:
+                c = source.counters()
+                print(f"hil: t = {ex_.time:9.2f} s  RTF {pacer.achieved_factor():.4f}  "
+                      f"late p99 {pacer.window.percentile(99):6.0f} us  overruns "
+                      f"{pacer.overruns}  rx {c['received']} ok {c['applied']} drop "
+                      f"{c['dropped_total']} tx {sender.sent}  watchdog "
+                      f"{int(wd.engaged)}", file=err, flush=True)
+                pacer.window.reset()
+            wall["next"] = now + 1_000_000_000
+        return not (stop is not None and stop())
+
+    ex.add_step_hook(status_line)
+    rc = 0
+    message = None
+    gc_was = gc.isenabled()
+    t_wall = time.perf_counter()
+    try:
+        ex.initialize()
+        if resume is not None:
+            resume.restore(ex)
+            print(f"hil: resumed from {resume.path} at t = {ex.time:g} s", file=out,
+                  flush=True)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        ex.simulate_until(t_end)
+        if ckpt is not None:
+            ckpt.final(ex)
+            print(f"checkpoint: {ckpt.path} (t = {ckpt.time:g} s, {ckpt.size / 1024:.1f} "
+                  f"KiB, {ckpt.seconds[-1] * 1e3:.0f} ms)", file=out, flush=True)
+    except SlaveError as e:
+        status["bench.status"] = 1.0
+        sender.send()                        # the last state datagram says: stopped
+        if server is not None:
+            server.publisher.refresh()       # and so does bench.status on OPC UA
+        message = (f"STOPPED at t = {e.time:.6g} s by {e.component}: {e.status}: "
+                   f"{e.message}")
+        rc = 1
+    except OverrunLimit as e:
+        message = f"STOPPED at t = {ex.time:.6g} s: {e} (--max-overruns {opts.max_overruns})"
+        rc = 1
+    finally:
+        if gc_was:
+            gc.enable()
+        gc.unfreeze()
+    wall_s = time.perf_counter() - t_wall
+    ex.close()                               # the CSV moves into place
+    stats = {
+        "frame_s": opts.frame, "factor": opts.factor, "frames": pacer.frames,
+        "sim_time_s": ex.time, "wall_time_s": wall_s,
+        "achieved_factor": pacer.achieved_factor(),
+        "overruns": pacer.overruns, "gc_collections": pacer.gc_runs,
+        "gc_in_overrun": pacer.gc_in_overrun,
+        "lateness": pacer.lateness.summary(), "compute": pacer.compute.summary(),
+        "datagrams": {**source.counters(), "sent": sender.sent,
+                      "send_errors": sender.send_errors,
+                      "state_fault_dropped": sender.fault_dropped},
+        "opcua": None if server is None else {"command_writes": server.writes,
+                                              "refused_writes": server.refused,
+                                              "updates": server.updates},
+        "watchdog": {"engaged": wd.engaged, "trips": wd.trips, "latched": wd.latched},
+        "status": int(status["bench.status"]), "csv": str(csv_rec.path) if csv_rec.rows
+        else None, "exit": rc}
+    lat, comp, d = stats["lateness"], stats["compute"], stats["datagrams"]
+    print(f"hil: {pacer.frames} frames of {opts.frame:g} s to t = {ex.time:g} s in "
+          f"{wall_s:.1f} s wall; RTF {stats['achieved_factor']:.5f} (target "
+          f"{opts.factor:g}); overruns {pacer.overruns}\n"
+          f"hil: lateness p50/p99/p99.9/max {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
+          f"{lat['p99.9_us']:.0f}/{lat['max_us']:.0f} us; compute p50/p99/max "
+          f"{comp['p50_us']:.0f}/{comp['p99_us']:.0f}/{comp['max_us']:.0f} us\n"
+          f"hil: datagrams received {d['received']} applied {d['applied']} dropped "
+          f"{d['dropped_total']} {d['dropped']} sent {d['sent']}", file=out, flush=True)
+    if csv_rec.rows:
+        print(f"results: {csv_rec.path}", file=out)
+        if opts.plot:
+            try:
+                png = _plot_lateness(pacer, csv_rec.path.with_name(
+                    csv_rec.path.stem + "-lateness.png"), opts)
+                print(f"plot:    {png}", file=out)
+            except Exception as e:  # noqa: BLE001 - a plot never costs the run's result
+                print(f"hil: no lateness plot ({e})", file=err)
+    if opts.stats_json:
+        Path(opts.stats_json).write_text(json.dumps(stats, indent=1, default=float))
+    if message:
+        print(message, file=err)
+        if csv_rec.rows:
+            print(f"{csv_rec.path} keeps every row recorded", file=err)
+    out.flush()
+    return rc
+
+
+def _plot_lateness(pacer, path, opts):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = pacer.lateness
+    edges = h.edges_us()
+    top = max(i for i, c in enumerate(h.counts) if c) if h.n else 0
+    xs = [0.0] + edges[:top + 1]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.stairs(h.counts[:top + 1], xs, fill=True)
+    ax.set_yscale("log")
+    ax.set_xlabel("lateness of the frame start [us]")
+    ax.set_ylabel("frames")
+    s = h.summary()
+    ax.set_title(f"frame {opts.frame * 1e3:g} ms, factor {opts.factor:g}: p50 "
+                 f"{s['p50_us']:.0f}, p99 {s['p99_us']:.0f}, max {s['max_us']:.0f} us; "
+                 f"overruns {pacer.overruns}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

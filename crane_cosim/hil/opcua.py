@@ -1,0 +1,454 @@
+"""The HIL bench's OPC UA server (issue 14): ``crane-cosim hil --opcua opc.tcp://HOST:PORT/PATH``.
+
+Address space (namespace ``urn:crane-cosim``, registered first, so its index is **2**; a
+client that wants to be sure reads the server's ``NamespaceArray`` and looks the URI up):
+
+* one folder per component (``ns=2;s=crane``, ``ns=2;s=wind``, ``ns=2;s=bench``,
+  ``ns=2;s=fault``) under ``Objects``;
+* one ``Double`` variable per signal of the bench's command and state lists, node id
+  ``ns=2;s=<component>.<variable>`` (e.g. ``ns=2;s=crane.payload.swing.x``), browse name the
+  variable's name, ``Description`` the FMU variable's description and an
+  ``EngineeringUnits`` property (``EUInformation``, UNECE code, :data:`UNECE`);
+* always ``bench.time`` (simulation time of the last frame, s), ``bench.watchdog`` and
+  ``bench.status`` (as in the UDP state datagram).
+
+Commands are writable (``CurrentRead | CurrentWrite``): a write of a finite Double reaches
+the bench's command source at the next frame start like a UDP command and feeds the watchdog;
+a non-finite value is refused with ``BadOutOfRange``, another type with ``BadTypeMismatch``.
+Every other node of the namespace is read-only: a write is refused with ``BadNotWritable``.
+
+Threads: the server runs in its own thread with its own asyncio event loop. The real-time
+loop hands it a snapshot per frame through a single-slot mailbox (:meth:`OpcuaServer.publish`
+stores a tuple in an attribute: no lock, no system call, no I/O); the server thread takes
+the newest snapshot every ``period`` seconds of wall-clock time (default: one frame) and
+writes the values that changed into its address space (subscriptions see them from there).
+Command writes go the other way through a locked dict that the real-time loop takes only
+when a counter says something is in it (:meth:`OpcuaServer.take_commands`).
+
+Security (:func:`check_security`, decided before anything binds): an endpoint on loopback
+(127.0.0.0/8, ``::1``, ``localhost``) takes anonymous clients without security. Any other
+address needs either ``--opcua-users FILE`` -- then the server has a certificate (generated on
+first use into ``--opcua-cert DIR``, default the users file's folder, and kept there; its
+SHA-256 fingerprint is printed), offers only SecurityPolicy Basic256Sha256 with
+SignAndEncrypt and only user name/password identities checked against the file -- or an
+explicit ``--insecure``. The users file has one ``name:scrypt$N$r$p$salt$hash`` line per user
+(hex salt and hash; ``#`` comments); ``python -m crane_cosim.hil.opcua adduser FILE NAME`` adds one
+(it asks for the password).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import hmac
+import ipaddress
+import math
+import os
+import secrets
+import sys
+import threading
+from pathlib import Path
+from urllib.parse import urlparse
+
+__all__ = ["NAMESPACE", "UNECE", "OpcuaConfig", "OpcuaServer", "check_security",
+           "parse_endpoint", "require_asyncua", "hash_password", "verify_password",
+           "read_users", "unit_id"]
+
+NAMESPACE = "urn:crane-cosim"
+#: SI unit as the FMUs declare it -> UNECE Recommendation 20 common code
+UNECE = {"m": "MTR", "s": "SEC", "rad": "C81", "rad/s": "2A", "N": "NEW", "m/s": "MTS",
+         "kg": "KGM", "N.m": "NU", "m/s2": "MSK", "N/m": "4P", "m2": "MTK", "kg/m3": "KMQ",
+         "1/s": "C97", "1": "C62"}
+UNECE_URI = "http://www.opcfoundation.org/UA/units/un/cefact"
+ALWAYS = ("bench.time", "bench.watchdog", "bench.status")
+_SCRYPT = (2**14, 8, 1)
+
+
+def unit_id(code: str) -> int:
+    """The EUInformation ``UnitId`` of a UNECE code (OPC UA Part 8: the code's ASCII
+    characters packed into an Int32, first character highest)."""
+    v = 0
+    for c in code:
+        v = (v << 8) | ord(c)
+    return v
+
+
+def require_asyncua():
+    try:
+        import asyncua  # noqa: F401
+    except ImportError:
+        raise ValueError("--opcua needs asyncua: pip install 'crane-cosim[hil]'") from None
+
+
+def parse_endpoint(url: str) -> tuple[str, int]:
+    u = urlparse(str(url))
+    if u.scheme != "opc.tcp":
+        raise ValueError(f"--opcua {url!r}: expected opc.tcp://HOST:PORT/PATH")
+    try:
+        port = u.port
+    except ValueError:
+        raise ValueError(f"--opcua {url!r}: bad port") from None
+    if not u.hostname or port is None:
+        raise ValueError(f"--opcua {url!r}: expected opc.tcp://HOST:PORT/PATH (host and port)")
+    return u.hostname, port
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:                   # a host name: not known to be loopback
+        return False
+
+
+# -- users ------------------------------------------------------------------------------------
+def hash_password(password: str, salt: bytes | None = None) -> str:
+    n, r, p = _SCRYPT
+    salt = salt or secrets.token_bytes(16)
+    h = hashlib.scrypt(password.encode(), salt=salt, n=n, r=r, p=p, dklen=32)
+    return f"scrypt${n}${r}${p}${salt.hex()}${h.hex()}"
+
+
+def verify_password(password: str, record: str) -> bool:
+    try:
+        scheme, n, r, p, salt, h = record.split("$")
+        if scheme != "scrypt":
+            return False
+        got = hashlib.scrypt(password.encode(), salt=bytes.fromhex(salt), n=int(n), r=int(r),
+                             p=int(p), dklen=len(h) // 2)
+    except (ValueError, TypeError):
+        return False
+    return hmac.compare_digest(got.hex(), h)
+
+
+def read_users(path: str | Path) -> dict[str, str]:
+    """``{name: record}`` of a users file (ValueError, one line, if unusable)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ValueError(f"--opcua-users {path}: cannot read ({e.strerror})") from None
+    users = {}
+    for i, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        name, sep, rec = line.partition(":")
+        if not sep or not name or not rec.startswith("scrypt$") or rec.count("$") != 5:
+            raise ValueError(f"--opcua-users {path}:{i}: expected name:scrypt$N$r$p$salt$hash "
+                             "(python -m crane_cosim.hil.opcua adduser FILE NAME)")
+        users[name] = rec
+    if not users:
+        raise ValueError(f"--opcua-users {path}: no users")
+    return users
+
+
+class OpcuaConfig:
+    """What ``--opcua*`` asked for, checked (:func:`check_security`) before anything binds."""
+
+    def __init__(self, url, rate=None, users=None, cert=None, insecure=False):
+        self.url, self.rate, self.users_file, self.cert_dir = url, rate, users, cert
+        self.insecure = bool(insecure)
+        self.host, self.port = parse_endpoint(url)
+        self.secure = False
+        self.users: dict[str, str] = {}
+
+
+def check_security(cfg: OpcuaConfig) -> OpcuaConfig:
+    """Decide the security mode; ValueError (one line) for a non-loopback endpoint without
+    users (and so a certificate) or ``--insecure``. Binds nothing."""
+    if cfg.rate is not None and not (math.isfinite(cfg.rate) and cfg.rate > 0):
+        raise ValueError(f"--opcua-rate {cfg.rate!r} must be a finite number > 0 (Hz)")
+    if cfg.users_file and cfg.insecure:
+        raise ValueError("--opcua-users and --insecure exclude each other")
+    if cfg.cert_dir and not cfg.users_file:
+        raise ValueError("--opcua-cert needs --opcua-users FILE (the secure endpoint takes "
+                         "user name/password identities only)")
+    if cfg.users_file:
+        cfg.users = read_users(cfg.users_file)
+        cfg.secure = True
+        cfg.cert_dir = cfg.cert_dir or str(Path(cfg.users_file).resolve().parent)
+    elif not is_loopback(cfg.host) and not cfg.insecure:
+        raise ValueError(f"--opcua {cfg.url}: {cfg.host} is not loopback; refusing to serve it "
+                         "without security: give --opcua-users FILE (Basic256Sha256 "
+                         "SignAndEncrypt, certificate generated in --opcua-cert DIR) or "
+                         "--insecure")
+    return cfg
+
+
+def _certificate(cert_dir: Path, host: str):
+    """``(cert.der, key.pem, sha256 fingerprint, generated?)``: the stored certificate, made
+    on first use (self-signed, RSA 2048, application URI ``urn:crane-cosim:bench``)."""
+    from asyncua.crypto import cert_gen
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    cert_dir.mkdir(parents=True, exist_ok=True)
+    der, pem = cert_dir / "crane-cosim-opcua.der", cert_dir / "crane-cosim-opcua.key.pem"
+    made = False
+    if not (der.is_file() and pem.is_file()):
+        key = cert_gen.generate_private_key()
+        names = [x509.UniformResourceIdentifier("urn:crane-cosim:bench"), x509.DNSName(host)]
+        try:
+            names.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            pass
+        cert = cert_gen.generate_self_signed_app_certificate(
+            key, "crane-cosim bench", {}, names,
+            extended=[ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH],
+            days=3650)
+        fd = os.open(pem, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(cert_gen.dump_private_key_as_pem(key))
+        der.write_bytes(cert.public_bytes(serialization.Encoding.DER))
+        made = True
+    cert = x509.load_der_x509_certificate(der.read_bytes())
+    fp = cert.fingerprint(hashes.SHA256()).hex(":").upper()
+    return der, pem, fp, made
+
+
+class _Users:
+    """asyncua user manager: user name/password from the users file, nothing else."""
+
+    def __init__(self, users):
+        self.users = users
+
+    def get_user(self, iserver, username=None, password=None, certificate=None):
+        from asyncua.crypto.permission_rules import User, UserRole
+
+        rec = self.users.get(username or "")
+        if rec is not None and password is not None and verify_password(password, rec):
+            return User(role=UserRole.User, name=username)
+        return None
+
+
+class OpcuaServer:
+    """The server thread. ``signals``: ``[(name, unit, description, writable)]`` in the
+    order of the snapshot's values; ``period``: seconds of wall-clock time between updates."""
+
+    def __init__(self, cfg: OpcuaConfig, signals, period: float, out=None):
+        self.cfg = cfg
+        self.signals = list(signals)
+        self.names = [s[0] for s in self.signals]
+        self.period = float(period)
+        self.out = out or sys.stdout
+        self.commands = [s[0] for s in self.signals if s[3]]
+        self._slot = None                       # the newest snapshot (a tuple of values)
+        self._lock = threading.Lock()
+        self._pending: dict[str, float] = {}
+        self.writes = 0                         # accepted command writes (server thread)
+        self._taken = 0
+        self.refused = 0
+        self.updates = 0
+        self._thread = None
+        self._loop = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._stop: asyncio.Event | None = None
+        self.endpoint = cfg.url
+        self.fingerprint = None
+
+    # -- the real-time side -------------------------------------------------------------
+    def publish(self, values: tuple) -> None:
+        self._slot = values
+
+    def take_commands(self) -> dict | None:
+        """The command writes since the last call (``{name: value}``), or None."""
+        if self.writes == self._taken:
+            return None
+        with self._lock:
+            got, self._pending = self._pending, {}
+            self._taken = self.writes
+        return got
+
+    # -- life cycle ----------------------------------------------------------------------
+    def start(self, timeout: float = 30.0) -> None:
+        self._thread = threading.Thread(target=self._main, name="opcua", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout):
+            raise ValueError(f"--opcua {self.cfg.url}: the server did not start within "
+                             f"{timeout:g} s")
+        if self._error is not None:
+            e = self._error
+            msg = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            raise ValueError(f"--opcua {self.cfg.url}: cannot start the server "
+                             f"({' '.join(str(msg).split())})")
+
+    def stop(self, timeout: float = 10.0) -> None:
+        if self._loop is not None and self._stop is not None and self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def _main(self):
+        import logging
+
+        logging.getLogger("asyncua").setLevel(logging.ERROR)
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+        except BaseException as e:  # noqa: BLE001 - reported to the starting thread
+            self._error = e
+        finally:
+            self._ready.set()
+            loop.close()
+
+    async def _serve(self):
+        from asyncua import Server, ua
+
+        self._stop = asyncio.Event()
+        cfg = self.cfg
+        server = Server(user_manager=_Users(cfg.users) if cfg.secure else None)
+        await server.init()
+        server.set_endpoint(cfg.url)
+        server.set_server_name("crane-cosim HIL bench")
+        await server.set_application_uri("urn:crane-cosim:bench")
+        if cfg.secure:
+            der, pem, fp, made = _certificate(Path(cfg.cert_dir), cfg.host)
+            await server.load_certificate(str(der))
+            await server.load_private_key(str(pem))
+            server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
+            server.set_identity_tokens([ua.UserNameIdentityToken])
+            self.fingerprint = fp
+            print(f"hil: OPC UA certificate {der}{' (generated)' if made else ''}, SHA-256 "
+                  f"fingerprint {fp}", file=self.out, flush=True)
+        else:
+            server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+            server.set_identity_tokens([ua.AnonymousIdentityToken])
+        idx = await server.register_namespace(NAMESPACE)
+        self.ns = idx
+        await self._build(server, idx, ua)
+        self._wrap_writes(server, ua)
+        async with server:
+            self._ready.set()
+            await self._feed(server, ua)
+
+    async def _build(self, server, idx, ua):
+        objects = server.nodes.objects
+        folders = {}
+        self._nodes = []
+        for name, unit, desc, writable in self.signals:
+            comp, _, var = name.partition(".")
+            if comp not in folders:
+                folders[comp] = await objects.add_folder(ua.NodeId(comp, idx),
+                                                         ua.QualifiedName(comp, idx))
+            nid = ua.NodeId(name, idx)
+            node = await folders[comp].add_variable(nid, ua.QualifiedName(var, idx),
+                                                    ua.Variant(0.0, ua.VariantType.Double))
+            await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(
+                ua.LocalizedText(desc or name), ua.VariantType.LocalizedText)))
+            code = UNECE.get(unit)
+            if code is not None:
+                eu = ua.EUInformation(NamespaceUri=UNECE_URI, UnitId=unit_id(code),
+                                      DisplayName=ua.LocalizedText(unit),
+                                      Description=ua.LocalizedText(f"{unit} (UNECE {code})"))
+                await node.add_property(0, "EngineeringUnits", ua.Variant(
+                    eu, ua.VariantType.ExtensionObject))
+            if writable:
+                await node.set_writable()
+            self._nodes.append(nid)
+        self._readonly = {n for n, s in zip(self._nodes, self.signals) if not s[3]}
+        self._command_of = {n: s[0] for n, s in zip(self._nodes, self.signals) if s[3]}
+
+    def _wrap_writes(self, server, ua):
+        """Our namespace's rules in front of asyncua's write service: BadNotWritable for a
+        read-only node (asyncua says BadUserAccessDenied), finite Doubles only for a command;
+        accepted command writes go to the mailbox."""
+        svc = server.iserver.attribute_service
+        orig = svc.write
+        readonly, command_of, idx = self._readonly, self._command_of, self.ns
+
+        async def write(params, user=None, **kw):
+            items = list(params.NodesToWrite)
+            res = [None] * len(items)
+            rest = []
+            for i, wv in enumerate(items):
+                nid = wv.NodeId
+                if nid.NamespaceIndex != idx or wv.AttributeId != ua.AttributeIds.Value:
+                    if nid.NamespaceIndex == idx:
+                        res[i] = ua.StatusCode(ua.StatusCodes.BadNotWritable)
+                    else:
+                        rest.append(i)
+                    continue
+                if nid in readonly or nid not in command_of:
+                    res[i] = ua.StatusCode(ua.StatusCodes.BadNotWritable)
+                    continue
+                var = wv.Value.Value if wv.Value is not None else None
+                if var is None or var.VariantType != ua.VariantType.Double \
+                        or not isinstance(var.Value, float):
+                    res[i] = ua.StatusCode(ua.StatusCodes.BadTypeMismatch)
+                elif not math.isfinite(var.Value):
+                    res[i] = ua.StatusCode(ua.StatusCodes.BadOutOfRange)
+                else:
+                    rest.append(i)
+            if rest:
+                sub = ua.WriteParameters(NodesToWrite=[items[i] for i in rest])
+                got = await (orig(sub, user=user) if user is not None else orig(sub))
+                for i, st in zip(rest, got):
+                    res[i] = st
+                    nid = items[i].NodeId
+                    if st.is_good() and nid in command_of:
+                        with self._lock:
+                            self._pending[command_of[nid]] = float(items[i].Value.Value.Value)
+                            self.writes += 1
+            self.refused += sum(1 for r in res if not r.is_good())
+            return res
+
+        svc.write = write
+
+    async def _feed(self, server, ua):
+        last = None
+        shown = [None] * len(self._nodes)
+        write = server.iserver.aspace.write_attribute_value
+        Value, DataValue, Variant, Double = (ua.AttributeIds.Value, ua.DataValue, ua.Variant,
+                                             ua.VariantType.Double)
+        stop = self._stop
+        while not stop.is_set():
+            try:
+                await asyncio.wait_for(stop.wait(), self.period)
+                break
+            except asyncio.TimeoutError:
+                pass
+            snap = self._slot
+            if snap is None or snap is last:
+                continue
+            last = snap
+            for i, v in enumerate(snap):
+                if v != shown[i]:
+                    shown[i] = v
+                    await write(self._nodes[i], Value, DataValue(Variant(v, Double)))
+            self.updates += 1
+
+
+def _adduser(argv):
+    import getpass
+
+    if len(argv) != 2:
+        print("usage: python -m crane_cosim.hil.opcua adduser FILE NAME", file=sys.stderr)
+        return 2
+    path, name = Path(argv[0]), argv[1]
+    if ":" in name or not name.strip():
+        print("adduser: a user name without ':'", file=sys.stderr)
+        return 2
+    pw = getpass.getpass(f"password for {name}: ") if sys.stdin.isatty() else \
+        sys.stdin.readline().rstrip("\n")
+    if not pw:
+        print("adduser: empty password", file=sys.stderr)
+        return 2
+    lines = [ln for ln in (path.read_text().splitlines() if path.exists() else [])
+             if ln.partition(":")[0] != name]
+    lines.append(f"{name}:{hash_password(pw)}")
+    path.write_text("\n".join(lines) + "\n")
+    os.chmod(path, 0o600)
+    print(f"{path}: user {name}")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 2 and sys.argv[1] == "adduser":
+        sys.exit(_adduser(sys.argv[2:]))
+    print("usage: python -m crane_cosim.hil.opcua adduser FILE NAME", file=sys.stderr)
+    sys.exit(2)
