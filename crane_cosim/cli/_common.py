@@ -7,11 +7,11 @@ from pathlib import Path
 
 from ..app.errors import UsageError
 
-__all__ = ["UsageError", "value", "Interrupts", "names", "holds_scenario",
+__all__ = ["UsageError", "parse_value", "Interrupts", "names", "holds_scenario",
            "faults_and_checkpoints"]
 
 
-def value(text: str):
+def parse_value(text: str):
     """An override's value as written: an integer literal stays an int (the FMU refuses it
     for a Real if it must), a number a float, true/false a bool."""
     t = text.strip()
