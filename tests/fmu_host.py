@@ -26,7 +26,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def build_fmus(out: Path) -> dict[str, Path]:
     """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
-    FMUs and the SSP."""
+    FMUs and the SSP. A developer iterating on code that is not the FMUs' may set
+    ``CRANE_COSIM_TEST_FMUS`` to a folder ``build_fmus.py`` built (CI never does): its
+    files are copied instead."""
+    import os
+
+    reuse = os.environ.get("CRANE_COSIM_TEST_FMUS")
+    if reuse:
+        for name in ("Crane.fmu", "Wind.fmu", "CraneWind.ssp"):
+            shutil.copy(Path(reuse) / name, out / name)
+        return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu",
+                "SSP": out / "CraneWind.ssp"}
     r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
                        capture_output=True, text=True, timeout=600)
     if r.returncode != 0:

@@ -276,3 +276,37 @@ def test_secure_endpoint_on_loopback(ssp, tmp_path):
         bench.kill()
     fp = re.search(r"fingerprint ([0-9A-F:]+)", "".join(bench.lines)).group(1)
     assert len(fp) == 95                                      # 32 bytes as hex pairs
+
+
+def test_secure_endpoint_refuses_a_session_on_a_policy_none_channel(ssp, tmp_path,
+                                                                     monkeypatch):
+    """Issue 22 item 1: a client that skips endpoint matching (``find_endpoint`` returning
+    the first endpoint, whatever its policy) opens a SecurityPolicy None channel, which OPC
+    UA allows for discovery, and tries to create and activate a user-name session on it with
+    the right password: refused, and no command write reaches the bench."""
+    users = tmp_path / "users"
+    users.write_text(f"op:{opcua.hash_password('s3cret')}\n")
+    bench = OpcuaBench(ssp, tmp_path, "--opcua-users", str(users), "--opcua-cert",
+                       str(tmp_path / "pki"), "--duration", "600")
+    monkeypatch.setattr(Client, "find_endpoint",
+                        staticmethod(lambda endpoints, mode, uri: endpoints[0]))
+
+    async def intrude():
+        c = Client(bench.url, timeout=10)
+        c.set_user("op")
+        c.set_password("s3cret")
+        async with c:
+            node = c.get_node("ns=2;s=crane.slew.rate.cmd")
+            await node.write_value(ua.DataValue(ua.Variant(0.01, ua.VariantType.Double)))
+            return True
+
+    try:
+        with pytest.raises(Exception) as e:          # noqa: B017 - refused by the server
+            run_client(intrude(), timeout=30)
+        assert "BadSecurityPolicyRejected" in repr(e.value) or "PolicyRejected" in str(
+            e.value), repr(e.value)
+        bench.p.send_signal(signal.SIGINT)
+        bench.wait()
+    finally:
+        bench.kill()
+    assert bench.stats()["opcua"]["command_writes"] == 0

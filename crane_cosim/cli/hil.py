@@ -26,16 +26,16 @@ def _cmd_hil(a) -> int:
         states=names(a.states) or list(DEFAULT_STATES), command_timeout=a.command_timeout,
         latch=a.latch, max_overruns=a.max_overruns, stats_json=a.stats_json, out=a.out,
         ssp=a.ssp, spin=a.spin, output_interval=a.output_interval, status=not a.quiet,
-        plot=not a.no_plots, faults=a.faults, checkpoint=a.checkpoint)
-    if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert
-                            or a.insecure):
-        raise UsageError("--opcua-rate, --opcua-users, --opcua-cert and --insecure need "
-                         "--opcua URL")
+        plot=not a.no_plots, faults=a.faults, checkpoint=a.checkpoint,
+        peers=[p for item in a.peer or [] for p in names(item)], insecure=a.insecure)
+    if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert):
+        raise UsageError("--opcua-rate, --opcua-users and --opcua-cert need --opcua URL")
     if a.opcua is not None:
         from ..hil.opcua import OpcuaConfig
 
+        # with a users file the OPC UA endpoint is secure; --insecure then concerns UDP only
         opts.opcua = OpcuaConfig(a.opcua, a.opcua_rate, a.opcua_users, a.opcua_cert,
-                                 a.insecure)
+                                 a.insecure and not a.opcua_users)
     if a.checkpoint and Path(a.checkpoint).is_dir():
         raise UsageError(f"--checkpoint {a.checkpoint} is a folder; give a file name")
     if a.resume and not a.describe:
@@ -75,6 +75,10 @@ def add_parsers(sub) -> None:
     h.add_argument("--duration", type=float, help="simulated time [s] (default: until Ctrl-C)")
     h.add_argument("--listen", default=DEFAULT_LISTEN, metavar="HOST:PORT",
                    help=f"where commands come in (default {DEFAULT_LISTEN}; port 0: any)")
+    h.add_argument("--peer", action="append", metavar="HOST[:PORT]",
+                   help="a controller that may send commands from off loopback (repeatable "
+                        "or comma-separated; loopback senders are always allowed); --send "
+                        "auto answers only allowed senders")
     h.add_argument("--send", default="auto", metavar="HOST:PORT|auto",
                    help="where states go (auto: to the sender of the last valid command)")
     h.add_argument("--commands", metavar="COMP.VAR,...", help="command signal list")
@@ -107,7 +111,8 @@ def add_parsers(sub) -> None:
                    help="where the server certificate is kept (generated on first use; "
                         "default: the users file's folder)")
     h.add_argument("--insecure", action="store_true",
-                   help="serve OPC UA off loopback without security (anonymous)")
+                   help="serve off loopback without security: the UDP command port (with "
+                        "--peer) and, without --opcua-users, OPC UA (anonymous)")
     h.add_argument("--faults", metavar="FILE",
                    help="fault schedule (TOML [[fault]] entries; drop acts on the datagrams)")
     h.add_argument("--checkpoint", metavar="FILE",

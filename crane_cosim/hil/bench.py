@@ -26,7 +26,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .bridge import BENCH_SIGNALS, CommandSource, StateSender, describe, parse_address
+from .bridge import (
+    BENCH_SIGNALS,
+    CommandSource,
+    Peers,
+    StateSender,
+    describe,
+    is_loopback_address,
+    parse_address,
+)
 from .pacer import OverrunLimit, RealTimePacer
 from .watchdog import Watchdog
 
@@ -52,6 +60,8 @@ class BenchOptions:
     duration: float | None = None          # simulated seconds; None: until stopped
     listen: str = DEFAULT_LISTEN
     send: str = "auto"
+    peers: list = field(default_factory=list)   # allowed command senders beyond loopback
+    insecure: bool = False                 # serve off loopback without security (UDP, OPC UA)
     commands: list = field(default_factory=lambda: list(DEFAULT_COMMANDS))
     states: list = field(default_factory=lambda: list(DEFAULT_STATES))
     command_timeout: float = 0.2
@@ -90,6 +100,21 @@ def signal_table(system) -> tuple[dict, set]:
         table[n] = ("bench", unit, desc, 0.0)
     connected = {f"{c.target}.{c.input}" for c in system.connections}
     return table, connected
+
+
+def command_ranges(system, commands) -> list[tuple[float, float]]:
+    """``(min, max)`` of each command input as its FMU declares it (unbounded where it does
+    not): a datagram or OPC UA write outside is dropped (reason ``range``)."""
+    from fmpy import read_model_description
+
+    declared = {}
+    for comp in system.components.values():
+        md = read_model_description(str(comp.fmu))
+        for v in md.modelVariables:
+            lo = float(v.min) if getattr(v, "min", None) not in (None, "") else -math.inf
+            hi = float(v.max) if getattr(v, "max", None) not in (None, "") else math.inf
+            declared[f"{comp.name}.{v.name}"] = (lo, hi)
+    return [declared.get(n, (-math.inf, math.inf)) for n in commands]
 
 
 def check_lists(commands, states, table, connected) -> None:
@@ -182,6 +207,23 @@ def _valid_options(opts):
         raise ValueError(f"--max-overruns {opts.max_overruns} must be >= 0 (0: never stop)")
     if not (math.isfinite(opts.spin) and opts.spin >= 0):
         raise ValueError(f"--spin {opts.spin!r} must be >= 0")
+    host, _ = parse_address(opts.listen, "--listen")
+    if not is_loopback_address(host):
+        # the command port has no authentication: off loopback only when asked for, and
+        # only from the peers named (which --send auto then answers)
+        if not opts.insecure:
+            raise ValueError(f"--listen {opts.listen}: {host} is not loopback; the UDP command "
+                             "port has no authentication: give --insecure (and --peer HOST "
+                             "for each controller) to serve it there")
+        if not opts.peers:
+            raise ValueError(f"--listen {opts.listen}: off loopback, commands are taken only "
+                             "from the controllers named by --peer HOST[:PORT]")
+    Peers(opts.peers)                                  # a bad --peer: one line, exit 2
+    rate = getattr(opts.opcua, "rate", None)
+    if rate is not None and math.isfinite(rate) and rate > opts.factor / opts.frame:
+        raise ValueError(f"--opcua-rate {rate:g} Hz: at most once per frame, "
+                         f"{opts.factor / opts.frame:g} Hz at --frame {opts.frame:g} s and "
+                         f"--factor {opts.factor:g}")
 
 
 def _bind(addr_text, what):
@@ -240,8 +282,9 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
             raise
         with ex:
             initial = [table[n][3] for n in opts.commands]
+            ranges = command_ranges(system, opts.commands)
             return _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err,
-                        CsvRecorder, SlaveError, initial, table, faults, pset)
+                        CsvRecorder, SlaveError, initial, table, faults, pset, ranges=ranges)
     finally:
         sock.close()
 
@@ -277,8 +320,9 @@ def _dropper(entries, h):
 
 
 def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecorder,
-         SlaveError, initial, table, faults, pset) -> int:
-    source = CommandSource(sock, opts.commands, initial)
+         SlaveError, initial, table, faults, pset, ranges=None) -> int:
+    source = CommandSource(sock, opts.commands, initial, session_timeout=opts.command_timeout,
+                           peers=Peers(opts.peers), ranges=ranges)
     wd = Watchdog(source, opts.command_timeout, opts.latch)
     status = {"bench.status": 0.0}
     flags = faults["flags"] if faults else {}

@@ -21,8 +21,20 @@ latency with it).
 Receiving: the newest valid command wins. A datagram is dropped, counted by reason and
 never reaches an FMU when it is ``short`` (shorter than the header), of bad ``magic`` or
 ``version``, of a ``count`` other than the command list's, of a ``length`` other than the
-header's count says, ``nonfinite`` (NaN or infinity in a value) or ``stale`` (sequence
-number not above the last applied one).
+header's count says, ``nonfinite`` (NaN or infinity in a value), ``range`` (a value outside
+its input's declared min/max), ``peer`` (from an address that is not an allowed peer) or
+``stale`` (not newer than the last one applied from the same sender, see below).
+
+Sequence numbers and sessions (:class:`Sessions`): sequence numbers are per sender (an
+address ``host:port``), start anywhere and count up by any step. Each sender has a session;
+within it a datagram is newer than the last applied one when ``(seq - last) mod 2**64`` lies
+in ``1 .. 2**63 - 1`` (serial-number arithmetic as RFC 1982, so a 64-bit wrap continues the
+session), else it is ``stale`` (a duplicate or a datagram overtaken on the way). A sender's
+session ends when it has been silent for the command timeout (``--command-timeout``: the
+watchdog has stopped the drives by then); its next datagram starts a new session whatever
+its number. A controller restarted with a new socket (a new port) is a new sender at once.
+So one datagram with sequence 2**64 - 1 locks no one out: other senders are other sessions,
+and the same sender continues past the wrap. Across senders the newest arrival wins.
 """
 
 from __future__ import annotations
@@ -35,7 +47,8 @@ from typing import Sequence
 
 __all__ = ["CMD_FORMAT", "CMD_MAGIC", "STATE_FORMAT", "STATE_MAGIC", "VERSION", "BadDatagram",
            "pack_command", "unpack_command", "pack_state", "unpack_state", "describe",
-           "BENCH_SIGNALS", "DROP_REASONS", "CommandSource", "StateSender", "parse_address"]
+           "BENCH_SIGNALS", "DROP_REASONS", "CommandSource", "StateSender", "parse_address",
+           "Sessions", "Peers", "is_loopback_address"]
 
 VERSION = 1
 CMD_FORMAT = "<4sHHQ"
@@ -44,7 +57,8 @@ STATE_FORMAT = "<4sHHQqd"
 STATE_MAGIC = b"CSTA"
 _CMD = struct.Struct(CMD_FORMAT)
 _STATE = struct.Struct(STATE_FORMAT)
-DROP_REASONS = ("short", "magic", "version", "count", "length", "nonfinite", "stale")
+DROP_REASONS = ("short", "magic", "version", "count", "length", "nonfinite", "range",
+                "peer", "stale")
 
 #: name -> (unit, description) of the bench's own signals
 BENCH_SIGNALS = {
@@ -69,7 +83,8 @@ def pack_command(seq: int, values: Sequence[float]) -> bytes:
 
 def unpack_command(data: bytes, n: int) -> tuple[int, tuple[float, ...]]:
     """``(sequence, values)`` of a command datagram of ``n`` values, else
-    :class:`BadDatagram` with the reason (one of :data:`DROP_REASONS` but ``stale``)."""
+    :class:`BadDatagram` with the reason (one of :data:`DROP_REASONS` but ``range``,
+    ``peer`` and ``stale``, which need the source's context)."""
     if len(data) < _CMD.size:
         raise BadDatagram("short")
     magic, version, count, seq = _CMD.unpack_from(data)
@@ -133,12 +148,95 @@ def parse_address(text: str, what: str) -> tuple[str, int]:
     return host, p
 
 
+def is_loopback_address(host: str) -> bool:
+    """True for ``localhost`` and the loopback ranges (127.0.0.0/8, ::1)."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:                   # a host name: not known to be loopback
+        return False
+
+
+class Peers:
+    """Who may send commands (and so receive states with ``--send auto``): every loopback
+    address, plus the ``--peer`` entries (``HOST`` or ``HOST:PORT``, IP addresses or names
+    resolved once at start)."""
+
+    def __init__(self, entries=()):
+        import socket as _socket
+
+        self.hosts: set[str] = set()
+        self.exact: set[tuple[str, int]] = set()
+        for entry in entries:
+            text = str(entry).strip()
+            host, sep, port = text.rpartition(":")
+            if not sep or not port.isdigit():
+                host, port = text, ""
+            host = host.strip("[]")
+            if not host:
+                raise ValueError(f"--peer {entry!r}: expected HOST or HOST:PORT")
+            try:
+                addrs = {ai[4][0] for ai in _socket.getaddrinfo(host, None, _socket.AF_INET,
+                                                                  _socket.SOCK_DGRAM)}
+            except OSError:
+                raise ValueError(f"--peer {entry!r}: unknown host {host!r}") from None
+            for a in addrs:
+                if port:
+                    if not 0 < int(port) <= 65535:
+                        raise ValueError(f"--peer {entry!r}: port {port} out of range")
+                    self.exact.add((a, int(port)))
+                else:
+                    self.hosts.add(a)
+
+    def allows(self, addr) -> bool:
+        host, port = addr[0], addr[1]
+        return (host in self.hosts or (host, port) in self.exact
+                or is_loopback_address(host))
+
+
+class Sessions:
+    """Per-sender sequence sessions (module docstring): :meth:`accept` says whether a
+    datagram numbered ``seq`` from ``addr`` at (bench) time ``t`` is newer than the last one
+    applied from that sender, and records it if so."""
+
+    HALF = 1 << 63
+    MASK = (1 << 64) - 1
+    LIMIT = 256                          # senders remembered at once (the silent ones go)
+
+    def __init__(self, timeout: float):
+        self.timeout = float(timeout)
+        self.last: dict = {}             # addr -> (seq, t of the last applied)
+
+    def accept(self, addr, seq: int, t: float) -> bool:
+        got = self.last.get(addr)
+        if got is not None and t - got[1] < self.timeout:
+            delta = (seq - got[0]) & self.MASK
+            if not 0 < delta < self.HALF:
+                return False
+        elif got is None and len(self.last) >= self.LIMIT:
+            self._forget(t)
+        self.last[addr] = (seq, t)
+        return True
+
+    def _forget(self, t: float) -> None:
+        for a, (_, ta) in list(self.last.items()):
+            if t - ta >= self.timeout:
+                del self.last[a]
+        while len(self.last) >= self.LIMIT:   # all recent: the longest silent goes
+            del self.last[min(self.last, key=lambda a: self.last[a][1])]
+
+
 class CommandSource:
     """Manipulator (source): the command inputs from UDP, sampled at the step start (a live
     source: no look-ahead). Each :meth:`values` drains the socket (non-blocking) and keeps
     the newest valid command. Before the first command every input holds ``initial``."""
 
-    def __init__(self, sock: socket.socket, names: Sequence[str], initial: Sequence[float]):
+    def __init__(self, sock: socket.socket, names: Sequence[str], initial: Sequence[float],
+                 session_timeout: float = math.inf, peers: Peers | None = None,
+                 ranges: Sequence[tuple[float, float]] | None = None):
         from ..engine.execution import split_name
 
         self.sock = sock
@@ -148,6 +246,11 @@ class CommandSource:
         self.n = len(self.names)
         self.current = [float(v) for v in initial]
         self.seq = 0                      # last applied sequence number (0: none yet)
+        self.sessions = Sessions(session_timeout)
+        self.peers = peers if peers is not None else Peers()
+        #: (min, max) of each command input, from the FMUs' declarations (None: unbounded)
+        self.ranges = list(ranges) if ranges is not None else None
+        self._t = 0.0                     # the step start time of the current poll
         self.have_command = False
         self.last_time = -math.inf        # step start time at which the last valid one came
         self.last_sender = None
@@ -180,8 +283,14 @@ class CommandSource:
                 continue
             self.received += 1
             try:
+                if not self.peers.allows(addr):
+                    raise BadDatagram("peer")
                 seq, values = unpack_command(data, self.n)
-                if seq <= self.seq:
+                if self.ranges is not None:
+                    for v, (lo, hi) in zip(values, self.ranges):
+                        if not lo <= v <= hi:
+                            raise BadDatagram("range")
+                if not self.sessions.accept(addr, seq, self._t):
                     raise BadDatagram("stale")
             except BadDatagram as e:
                 self.dropped[e.reason] += 1
@@ -208,6 +317,7 @@ class CommandSource:
             self.fault_dropped += 1
 
     def values(self, t, h):
+        self._t = t
         if self.drop is not None and self.drop(t, h):
             self.discard()
         elif self.poll():

@@ -224,6 +224,37 @@ class _Users:
         return None
 
 
+def _guard_sessions(server, ua, offered) -> None:
+    """Refuse CreateSession and ActivateSession (BadSecurityPolicyRejected) on a secure
+    channel whose policy and mode are not among ``offered`` (``{(policy URI, mode)}``).
+
+    OPC UA lets every server open a SecurityPolicy None channel for discovery
+    (GetEndpoints), and asyncua then also creates and activates sessions on it: a client
+    that skips endpoint matching could log in on the "SignAndEncrypt only" endpoint with
+    its password in clear. The check runs in asyncua's per-connection message processor
+    before the session services; servers without the attribute are not affected."""
+    from asyncua.server import uaprocessor
+
+    server.iserver.crane_cosim_channels = frozenset(offered)
+    cls = uaprocessor.UaProcessor
+    if getattr(cls, "_crane_cosim_guarded", False):
+        return
+    session_services = {ua.NodeId(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary),
+                        ua.NodeId(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary)}
+    original = cls._process_message
+
+    async def _process_message(self, typeid, requesthdr, seqhdr, body):
+        allowed = getattr(self.iserver, "crane_cosim_channels", None)
+        if allowed is not None and typeid in session_services:
+            policy = self._connection.security_policy
+            if (policy.URI, policy.Mode) not in allowed:
+                raise ua.uaerrors.BadSecurityPolicyRejected
+        return await original(self, typeid, requesthdr, seqhdr, body)
+
+    cls._process_message = _process_message
+    cls._crane_cosim_guarded = True
+
+
 class OpcuaServer:
     """The server thread. ``signals``: ``[(name, unit, description, writable)]`` in the
     order of the snapshot's values; ``period``: seconds of wall-clock time between updates."""
@@ -318,6 +349,11 @@ class OpcuaServer:
         else:
             server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
             server.set_identity_tokens([ua.AnonymousIdentityToken])
+        from asyncua.crypto import security_policies as sp
+
+        _guard_sessions(server, ua, {(sp.SecurityPolicyBasic256Sha256.URI,
+                                      ua.MessageSecurityMode.SignAndEncrypt)} if cfg.secure
+                        else {(sp.SecurityPolicyNone.URI, ua.MessageSecurityMode.None_)})
         idx = await server.register_namespace(NAMESPACE)
         self.ns = idx
         await self._build(server, idx, ua)
