@@ -33,10 +33,10 @@ from typing import Callable
 
 from crane_drives import PiecewiseLinearRate, SmoothRate
 
-__all__ = ["Profile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
-           "PAPER_SIGNALS"]
+__all__ = ["RateProfile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
+           "is_profile_word", "PAPER_SIGNALS"]
 
-Profile = Callable[[float], float]
+RateProfile = Callable[[float], float]
 
 #: signal number -> (rate rad/s, accel start, accel duration, decel start, decel duration)
 PAPER_SIGNALS = {
@@ -58,7 +58,7 @@ class _Rate:
         return self.label
 
 
-def paper_slew_signal(number: int) -> Profile:
+def paper_slew_signal(number: int) -> RateProfile:
     """The paper's slew signal 1 or 2 as a rate profile in rad/s."""
     if number not in PAPER_SIGNALS:
         raise ValueError(f"unknown paper slew signal {number!r}; valid: {sorted(PAPER_SIGNALS)}")
@@ -66,14 +66,14 @@ def paper_slew_signal(number: int) -> Profile:
     return _Rate(SmoothRate(ramps=[(t1, d1, w), (t2, d2, -w)]), f"paper{number}")
 
 
-def constant(value: float) -> Profile:
+def constant(value: float) -> RateProfile:
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"a constant profile must be finite, got {value!r}")
     return _Rate(SmoothRate(v0=v), f"{v:g}")
 
 
-def csv_profile(path: str | Path, column: str | None = None) -> Profile:
+def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
     """Piecewise-linear profile from a CSV file with a header: a ``time`` column (s) and the
     value column ``column`` (default: the second column)."""
     path = Path(path)
@@ -112,7 +112,18 @@ def csv_profile(path: str | Path, column: str | None = None) -> Profile:
     return _Rate(PiecewiseLinearRate(times, values), f"{path.name}:{header[ic]}")
 
 
-def parse_profile(text: str) -> Profile:
+def is_profile_word(text: str) -> bool:
+    """Whether ``text`` is a profile word that needs no file: a finite number, ``paper1`` or
+    ``paper2`` (what a spec, checked before any run, may name)."""
+    if text.strip().lower() in ("paper1", "paper2"):
+        return True
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def parse_profile(text: str) -> RateProfile:
     """A profile from a word: ``0.03`` (constant), ``paper1``/``paper2`` or
     ``file.csv[:column]``."""
     t = text.strip()

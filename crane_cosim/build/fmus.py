@@ -23,7 +23,7 @@ from .fmi2_model_description import patch_model_description
 from .native import NativeLayer, install_native
 from .runtime import build_prefixes, shared_library
 from .sources import FMUS, package_dir
-from .zips import rewrite_zip
+from ..engine.files import rewrite_zip
 
 __all__ = ["build_fmu", "check_fmu"]
 

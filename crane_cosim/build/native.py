@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .sources import NATIVE_SOURCE
-from .zips import rewrite_zip
+from ..engine.files import rewrite_zip
 
 __all__ = ["NativeLayer", "compile_native", "python_record", "install_native",
            "PYTHON_RECORD", "IMPL_SUFFIX", "EMBED_SUFFIX",

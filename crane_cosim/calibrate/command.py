@@ -27,7 +27,7 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
     Returns ``(FitResult, [written paths])``. Bad input raises
     :class:`~crane_cosim.calibrate.spec.SpecError` (one line)."""
     from ..engine.system import load_system
-    from ..ensemble.engine import MissingDependency, Pool
+    from ..ensemble.pool import MissingDependency, Pool
     from ..ensemble.samples import fmu_identity
     from . import output, report
     from .fit import calibrate

@@ -9,9 +9,10 @@ Optimiser: ``scipy.optimize.least_squares(method="trf")`` (trust-region reflecti
 bounds mapped to z) with our own Jacobian: forward differences with a relative step
 (``rel_step`` of |p|, or of ln p on a log scale; backward at an upper bound, or when the
 forward point is refused), whose n perturbed points -- each one co-simulation per distinct
-run of the targets -- go to the ensemble engine as one batch, in parallel. A point whose run
-the model refuses (a :class:`~crane_cosim.engine.SlaveError` mid-run) has non-finite residuals,
-which makes the trust region shrink.
+run of the targets -- go to the ensemble's :class:`~crane_cosim.ensemble.pool.Pool` as one
+batch, in parallel. A point whose run the model refuses (a
+:class:`~crane_cosim.engine.SlaveError` mid-run) has non-finite residuals, which makes the
+trust region shrink.
 
 Statistics at the solution (J the Jacobian of the weighted residuals in z, m residuals, n
 parameters): ``s^2 = sum r^2 / (m - n)``, ``cov_z = s^2 (J^T J)^-1``, approximate 95 %
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..ensemble.engine import Pool
+from ..ensemble.pool import Pool
 from ..ensemble.samples import sample_id
 from .spec import Spec, SpecError, Target
 
@@ -86,7 +87,7 @@ class Point:
 
 
 class Problem:
-    """The spec's parameters and targets on a :class:`~crane_cosim.ensemble.engine.Pool`:
+    """The spec's parameters and targets on a :class:`~crane_cosim.ensemble.pool.Pool`:
     ``points(zs)`` evaluates a batch of parameter vectors (all their runs in one batch)."""
 
     def __init__(self, spec: Spec, system, fmus: dict, pool: Pool, stop=None, log=None):

@@ -64,7 +64,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..ensemble.spec import DRIVE_KEYS, SpecError, _profile_word, _toml, parameter_types
+from ..app.profiles import is_profile_word
+from ..engine.files import SpecError, read_toml
+from ..ensemble.spec import DRIVE_KEYS, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
            "validate_spec", "UNITS", "FEATURES"]
@@ -168,19 +170,10 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     else:
         path = Path(source)
         where = str(path)
-        try:
-            raw = path.read_bytes()
-        except OSError as e:
-            raise SpecError(f"{path}: cannot read ({e.strerror})") from None
-        try:
-            data = _toml().loads(raw.decode("utf-8"))
-        except UnicodeDecodeError:
-            raise SpecError(f"{path}: not a UTF-8 TOML file") from None
-        except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
-            raise SpecError(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+        data = read_toml(path)
 
     def err(key, msg):
-        return SpecError(f"{where}: {key}: {msg}")
+        return SpecError.at(where, key, msg)
 
     unknown = sorted(set(data) - _TOP)
     if unknown:
@@ -308,7 +301,7 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
         if not isinstance(v, str):
             raise err(f"{label} drives {k}", f"must be a number, paper1/paper2 or a CSV "
                       f"profile, got {v!r}")
-        if not _profile_word(v):
+        if not is_profile_word(v):
             f = spec.relative(v.rpartition(":")[0] if ":" in v and not spec.relative(v).exists()
                               else v)
             if not f.exists():
@@ -414,7 +407,7 @@ def validate_spec(spec: Spec, system) -> None:
     where = spec.where()
 
     def err(key, msg):
-        return SpecError(f"{where}: {key}: {msg}")
+        return SpecError.at(where, key, msg)
 
     types = parameter_types(system)
     variables = {}

@@ -10,7 +10,7 @@ from ._common import Interrupts, UsageError
 def _cmd_calibrate(a) -> int:
     from ..calibrate.command import run_calibration
     from ..calibrate.report import console
-    from ..ensemble.engine import EvaluationFailed, Interrupted, MissingDependency
+    from ..ensemble.pool import EvaluationFailed, Interrupted, MissingDependency
 
     if a.workers is not None and a.workers < 0:
         raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")

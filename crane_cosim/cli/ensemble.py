@@ -9,7 +9,7 @@ from ._common import Interrupts, UsageError
 
 
 def _cmd_sweep(a) -> int:
-    from ..ensemble.engine import MissingDependency, sweep
+    from ..ensemble.pool import MissingDependency, sweep
     from ..ensemble.spec import parse_spec
 
     spec = parse_spec(a.spec)
@@ -31,8 +31,8 @@ def _cmd_sweep(a) -> int:
 
 
 def _cmd_envelope(a) -> int:
-    from ..ensemble.engine import MissingDependency
     from ..ensemble.envelope import run_envelope
+    from ..ensemble.pool import MissingDependency
 
     with Interrupts() as intr:
         try:

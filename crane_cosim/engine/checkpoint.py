@@ -31,10 +31,11 @@ import datetime
 import hashlib
 import json
 import math
-import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from .files import atomic_write
 
 __all__ = ["CheckpointError", "Checkpoint", "execution_identity", "write_checkpoint",
            "read_checkpoint", "check_identity", "restore_checkpoint", "FORMAT", "VERSION",
@@ -124,31 +125,6 @@ def _differs(saved, now, path: str) -> str | None:
     return None
 
 
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    try:
-        fd = os.open(path.parent if str(path.parent) else ".", os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:                                  # a folder that cannot be fsynced
-        pass
-
-
 def write_checkpoint(path: str | Path, ex, identity: dict, extra: dict | None = None) -> int:
     """Save ``ex``'s state now into ``path`` (atomically); returns the file's size in bytes.
     ``identity`` is :func:`execution_identity` plus the application's options (compute it
@@ -181,7 +157,7 @@ def write_checkpoint(path: str | Path, ex, identity: dict, extra: dict | None = 
             for n, b in blobs.items():
                 z.writestr(f"slaves/{n}.bin", b)
 
-    _atomic_write(Path(path), write)
+    atomic_write(path, write)
     return Path(path).stat().st_size
 
 

@@ -24,6 +24,8 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .ssv import read_parameter_set
+
 __all__ = ["System", "Component", "Connection", "load_system", "read_parameter_set"]
 
 _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -74,51 +76,6 @@ class System:
             raise KeyError(f"unknown parameter set {name!r}; valid: "
                            f"{sorted(self.parameter_sets)}")
         return self.parameter_sets[key]
-
-
-def _boolean(text: str) -> bool:
-    if text in ("true", "1"):
-        return True
-    if text in ("false", "0"):
-        return False
-    raise ValueError(f"{text!r} is not an xs:boolean")
-
-
-_KINDS = {"Real": float, "Integer": int, "Boolean": _boolean, "String": str}
-
-
-def read_parameter_set(path: Path) -> tuple[str, dict[str, object]]:
-    """``(name, {parameter: value})`` of an SSP parameter-values file (Real, Integer,
-    Boolean, String values, each as its own Python type). Anything else -- not XML, not a
-    ParameterSet, a parameter without exactly one typed value, a value that does not parse
-    -- is a ``ValueError`` naming the file and the parameter."""
-    path = Path(path)
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as e:
-        raise ValueError(f"{path.name}: not well-formed XML ({e})") from None
-    if root.tag != f"{{{_NS['ssv']}}}ParameterSet":
-        raise ValueError(f"{path.name}: not an SSP ParameterSet (root element {root.tag!r})")
-    values: dict[str, object] = {}
-    for p in root.iterfind("ssv:Parameters/ssv:Parameter", _NS):
-        name = p.get("name")
-        typed = list(p)
-        if not name or len(typed) != 1 or not typed[0].tag.startswith(f"{{{_NS['ssv']}}}"):
-            raise ValueError(f"{path.name}: parameter {name!r} must have a name and exactly one "
-                             "ssv:Real, ssv:Integer, ssv:Boolean or ssv:String value")
-        kind = typed[0].tag.split("}")[1]
-        raw = typed[0].get("value")
-        if kind not in _KINDS or raw is None:
-            raise ValueError(f"{path.name}: parameter {name!r}: unsupported value "
-                             f"{kind!r} (or no value attribute)")
-        if name in values:
-            raise ValueError(f"{path.name}: parameter {name!r} is given twice")
-        try:
-            values[name] = _KINDS[kind](raw.strip() if kind != "String" else raw)
-        except ValueError:
-            raise ValueError(f"{path.name}: parameter {name!r}: {raw!r} is not a valid "
-                             f"{kind}") from None
-    return root.get("name") or path.stem, values
 
 
 def load_system(path: str | Path) -> System:

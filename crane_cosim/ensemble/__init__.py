@@ -4,7 +4,9 @@ and the operability envelope built from them.
 * :mod:`.spec`: the sweep spec (TOML) and its checks;
 * :mod:`.samples`: expansion into samples with stable ids;
 * :mod:`.runner`: one sample in the current process (an Execution through the SSP);
-* :mod:`.engine`: many samples on dask.distributed (or serially), the crash-safe table;
+* :mod:`.pool`: many samples on dask.distributed (or serially): :func:`~.pool.sweep` and
+  the :class:`~.pool.Pool` the calibration evaluates on;
+* :mod:`.table`: the crash-safe results table;
 * :mod:`.envelope`: the highest allowable mean wind per payload.
 
 Importing this package imports neither Dask nor the FMUs' physics packages.

@@ -68,7 +68,7 @@ def _spec(a):
 def run_envelope(a, stop=None):
     """The ``crane-cosim envelope`` command: the sweep, the table, the chart. Returns the
     table's rows, or None if interrupted."""
-    from .engine import sweep
+    from .pool import sweep
     from .table import read_table
 
     spec = _spec(a)

@@ -22,15 +22,18 @@
 
 :func:`parse_spec` reads the file and checks its shape; :func:`validate_spec` checks it
 against the SSP (every key a parameter of a component, values of the parameter's type).
-Every problem is a :class:`SpecError` with one line naming the file and the key.
+Every problem is a :class:`~crane_cosim.engine.files.SpecError` with one line naming the file
+and the key (or, for TOML syntax, the line).
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from ..app.profiles import is_profile_word
+from ..engine.files import SpecError, read_toml
 
 __all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS"]
 
@@ -41,22 +44,6 @@ DRIVE_KEYS = {"slew": "crane.slew.rate.cmd", "luff": "crane.luff.rate.cmd",
               "hoist": "crane.hoist.rate.cmd"}
 _TOP = {"scenario", "parameter_set", "stop", "step", "ssp", "grid", "lhs", "seeds", "set",
         "drives", "name"}
-
-
-class SpecError(ValueError):
-    """A bad spec: ``str()`` is one line naming the file and the key."""
-
-
-def _toml():
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:                                          # pragma: no cover - Python 3.10
-        try:
-            import tomli as tomllib
-        except ImportError:
-            raise SpecError("reading a sweep spec on Python 3.10 needs tomli: "
-                            "pip install 'crane-cosim[ensemble]'") from None
-    return tomllib
 
 
 @dataclass
@@ -111,19 +98,10 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     else:
         path = Path(source)
         where = str(path)
-        try:
-            raw = path.read_bytes()
-        except OSError as e:
-            raise SpecError(f"{path}: cannot read ({e.strerror})") from None
-        try:
-            data = _toml().loads(raw.decode("utf-8"))
-        except UnicodeDecodeError:
-            raise SpecError(f"{path}: not a UTF-8 TOML file") from None
-        except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
-            raise SpecError(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+        data = read_toml(path)
 
     def err(key, msg):
-        return SpecError(f"{where}: {key}: {msg}")
+        return SpecError.at(where, key, msg)
 
     unknown = sorted(set(data) - _TOP)
     if unknown:
@@ -229,20 +207,11 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
             raise err(f"[drives] {k}", f"unknown drive; valid: {sorted(DRIVE_KEYS)}")
         if _num(v):
             v = repr(float(v))
-        if not isinstance(v, str) or not _profile_word(v):
+        if not isinstance(v, str) or not is_profile_word(v):
             raise err(f"[drives] {k}", f"must be a number (rad/s or m/s) or paper1/paper2, got "
                       f"{v!r}")
         spec.drives[full] = v
     return spec
-
-
-def _profile_word(v: str) -> bool:
-    if v.strip().lower() in ("paper1", "paper2"):
-        return True
-    try:
-        return math.isfinite(float(v))
-    except ValueError:
-        return False
 
 
 def validate_spec(spec: Spec, system) -> None:
@@ -256,7 +225,7 @@ def validate_spec(spec: Spec, system) -> None:
     where = spec.where()
 
     def err(key, msg):
-        return SpecError(f"{where}: {key}: {msg}")
+        return SpecError.at(where, key, msg)
 
     if spec.scenario is not None and spec.scenario not in SCENARIOS:
         raise err("scenario", f"unknown scenario {spec.scenario!r}; valid: {sorted(SCENARIOS)}")

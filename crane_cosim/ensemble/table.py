@@ -19,22 +19,11 @@ import math
 import os
 from pathlib import Path
 
+from ..engine.files import atomic_write
+
 __all__ = ["ResultsTable", "read_table"]
 
 JOURNAL = "samples.journal.jsonl"
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 class ResultsTable:
@@ -65,12 +54,12 @@ class ResultsTable:
                 if isinstance(row, dict) and "sample_id" in row:
                     self.rows.setdefault(row["sample_id"], row)
             if len(good) != len(raw):
-                _atomic_write(self.journal, good)
+                atomic_write(self.journal, good)
         elif (self.folder / "samples.parquet").exists():
             for row in read_table(self.folder / "samples.parquet"):
                 self.rows.setdefault(row["sample_id"], row)
             if self.rows:
-                _atomic_write(self.journal, b"".join(
+                atomic_write(self.journal, b"".join(
                     (json.dumps(r) + "\n").encode() for r in self.rows.values()))
 
     def __contains__(self, sample_id: str) -> bool:
@@ -90,8 +79,8 @@ class ResultsTable:
         """Rewrite ``samples.parquet`` and ``samples.csv`` with the rows of the ids
         ``order`` that are done, in that order; returns the number of rows."""
         rows = [self.rows[i] for i in order if i in self.rows]
-        _atomic_write(self.folder / "samples.csv", _csv_bytes(rows, self.columns))
-        _atomic_write(self.folder / "samples.parquet", _parquet_bytes(rows, self.columns))
+        atomic_write(self.folder / "samples.csv", _csv_bytes(rows, self.columns))
+        atomic_write(self.folder / "samples.parquet", _parquet_bytes(rows, self.columns))
         return len(rows)
 
     def close(self) -> None:

@@ -43,10 +43,12 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..engine.files import SpecError, read_toml
+
 __all__ = ["FaultError", "Fault", "FaultSchedule", "load_schedule", "parse_schedule", "KINDS"]
 
 
-class FaultError(ValueError):
+class FaultError(SpecError):
     """A fault schedule that cannot be used (one line, naming the entry and the key)."""
 
 
@@ -225,19 +227,4 @@ def parse_schedule(data: dict, source: str = "") -> FaultSchedule:
 
 def load_schedule(path: str | Path) -> FaultSchedule:
     """Read a TOML fault schedule; :class:`FaultError` (one line) for anything wrong."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:                         # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as e:
-        raise FaultError(f"{path}: cannot read the fault schedule ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise FaultError(f"{path}: not a TOML file (not UTF-8 text)") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise FaultError(f"{path}: not valid TOML ({e})") from None
-    return parse_schedule(data, str(path))
+    return parse_schedule(read_toml(path, FaultError), str(path))

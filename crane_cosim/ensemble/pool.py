@@ -18,24 +18,22 @@ finished sample, and re-running skips them.
 from __future__ import annotations
 
 import hashlib
-import io
 import logging
-import math
 import os
 import sys
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from ..engine.files import atomic_write, zip_bytes
 from .runner import METRICS, run_sample
 from .samples import expand, fmu_identity
 from .spec import Spec, validate_spec
 from .table import ResultsTable
 
-__all__ = ["sweep", "SweepReport", "prepare", "MissingDependency", "Pool", "evaluate",
-           "Interrupted", "EvaluationFailed"]
+__all__ = ["sweep", "SweepReport", "prepare", "MissingDependency", "Pool", "Interrupted",
+           "EvaluationFailed"]
 
 #: how long to wait for a cluster's workers before giving up, s
 WORKER_TIMEOUT = 120.0
@@ -101,18 +99,6 @@ def prepare(spec: Spec, ssp: str | Path | None = None) -> Prepared:
     return Prepared(spec, path, system, fmus, samples, columns)
 
 
-def _ssp_bytes(path: Path, root: Path) -> bytes:
-    """The SSP as zip bytes (a folder is zipped in memory)."""
-    if path.is_file():
-        return path.read_bytes()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for f in sorted(root.rglob("*")):
-            if f.is_file():
-                z.write(f, f.relative_to(root).as_posix())
-    return buf.getvalue()
-
-
 def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
           workers: int | None = None, scheduler: str | None = None,
           timeseries: bool = False, progress: bool | None = None, retries: int = 2,
@@ -139,10 +125,8 @@ def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
             data = row.pop("timeseries", None)
             row.pop("interrupted", None)
             if data is not None:
-                from .table import _atomic_write
-
                 ts_dir.mkdir(exist_ok=True)
-                _atomic_write(ts_dir / f"{row['sample_id']}.csv", data)
+                atomic_write(ts_dir / f"{row['sample_id']}.csv", data)
             if table.add(row):
                 rep.ran += 1
                 rep.refused += bool(row["refused"])
@@ -283,7 +267,7 @@ class Pool:
             raise MissingDependency(f"runs on Dask need dask.distributed ({e}): pip install "
                                     "'crane-cosim[ensemble]' (or --workers 0 to run "
                                     "serially)") from None
-        data = _ssp_bytes(self.ssp, self.root)
+        data = zip_bytes(self.ssp, self.root)
         self.digest = hashlib.sha256(data).hexdigest()
         try:
             if self.scheduler:
@@ -383,23 +367,7 @@ class Pool:
         self.close()
 
 
-def evaluate(samples: list[dict], ssp: str | Path, root: str | Path, *,
-             workers: int | None = None, scheduler: str | None = None,
-             timeseries: bool = False) -> list[dict]:
-    """One batch on a :class:`Pool` opened and closed for it: the rows of ``samples`` in
-    order."""
-    with Pool(ssp, root, workers=workers, scheduler=scheduler) as pool:
-        return pool.evaluate(samples, timeseries)
-
-
 def _has_bokeh() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("bokeh") is not None
-
-
-def metric_equal(a, b) -> bool:
-    """Bitwise equality of two metric values (NaN equals NaN)."""
-    if isinstance(a, float) and isinstance(b, float):
-        return (a == b) or (math.isnan(a) and math.isnan(b))
-    return a == b

@@ -1,0 +1,149 @@
+"""File utilities of the master, one home each: atomic writes, zip rewriting, SSP bytes
+and TOML input files.
+
+* :func:`atomic_write` -- a temporary file beside the target, flushed and fsynced, renamed
+  over it, the folder fsynced: a reader (or a crash) sees the old file or the new one,
+  never a torn one;
+* :func:`rewrite_zip` -- a zip (an FMU, an SSP) rewritten with members replaced and added,
+  atomically;
+* :func:`zip_bytes` -- a zip file's bytes, or a folder (an unpacked SSP) zipped in memory;
+* :func:`read_toml` and :class:`SpecError` -- a TOML input file (a sweep or calibration spec,
+  a fault schedule) read into a dict; every problem one line naming the file and, where
+  there is one, the line (TOML syntax) or the key (:meth:`SpecError.at`).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import time
+import zipfile
+from pathlib import Path
+from typing import IO, Callable
+
+__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "SpecError"]
+
+
+def atomic_write(path: str | Path, data: bytes | Callable[[IO[bytes]], object]) -> None:
+    """Write ``data`` (bytes, or a function that writes into the open binary file) to
+    ``path`` atomically and durably (see the module docstring). On any error the temporary
+    file is removed and ``path`` is untouched."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            if callable(data):
+                data(f)
+            else:
+                f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    try:
+        fd = os.open(path.parent if str(path.parent) else ".", os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:                                  # a folder that cannot be fsynced
+        pass
+
+
+def rewrite_zip(zip_path: str | Path | IO[bytes], replace: dict[str, bytes] | None = None,
+                add: dict[str, bytes] | None = None, dest: str | Path | None = None) -> Path:
+    """Rewrite the zip ``zip_path`` (a path or an open binary file) into ``dest`` (default:
+    ``zip_path`` itself, atomically) with the members in ``replace`` changed (each must
+    exist: ``RuntimeError`` otherwise, nothing written) and those in ``add`` appended,
+    replacing members of the same name (shared libraries and the worker program get mode
+    755, others 644). Every member is deflated. Returns ``dest``."""
+    replace, add = replace or {}, add or {}
+    if dest is None:
+        if not isinstance(zip_path, (str, Path)):
+            raise TypeError("rewrite_zip: give dest when the zip is not a path")
+        dest = zip_path
+    dest = Path(dest)
+    missing = set(replace)
+    label = Path(zip_path).name if isinstance(zip_path, (str, Path)) else "the zip"
+
+    def write(f) -> None:
+        with zipfile.ZipFile(zip_path) as zin, \
+                zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                if item.filename in replace:
+                    missing.discard(item.filename)
+                    zout.writestr(item, replace[item.filename], zipfile.ZIP_DEFLATED)
+                elif item.filename not in add:
+                    zout.writestr(item, zin.read(item.filename), zipfile.ZIP_DEFLATED)
+            if missing:
+                raise RuntimeError(f"{label} has no member(s) {sorted(missing)}")
+            for name, data in add.items():
+                info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
+                executable = name.endswith((".so", "-worker")) or ".so." in name
+                info.external_attr = (0o755 if executable else 0o644) << 16
+                zout.writestr(info, data, zipfile.ZIP_DEFLATED)
+
+    atomic_write(dest, write)
+    return dest
+
+
+def zip_bytes(path: str | Path, root: str | Path | None = None) -> bytes:
+    """The bytes of the zip ``path``; if ``path`` is a folder (an unpacked SSP), the files
+    under ``root`` (default ``path``) zipped in memory, in sorted order."""
+    path = Path(path)
+    if path.is_file():
+        return path.read_bytes()
+    root = Path(root) if root is not None else path
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in sorted(root.rglob("*")):
+            if f.is_file():
+                z.write(f, f.relative_to(root).as_posix())
+    return buf.getvalue()
+
+
+class SpecError(ValueError):
+    """A bad input file (a spec, a schedule): ``str()`` is one line naming the file and the
+    line or the key."""
+
+    @classmethod
+    def at(cls, where: str, key, msg: str) -> "SpecError":
+        """The error for ``key`` of the file (or entry) ``where``: ``where: key: msg``."""
+        return cls(f"{where}: {key}: {msg}")
+
+
+def _tomllib(error: type[SpecError]):
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:                                          # pragma: no cover - Python 3.10
+        try:
+            import tomli as tomllib
+        except ImportError:
+            raise error("reading TOML files on Python 3.10 needs tomli: "
+                        "pip install tomli") from None
+    return tomllib
+
+
+def read_toml(path: str | Path, error: type[SpecError] = SpecError) -> dict:
+    """The TOML file ``path`` as a dict; ``error`` (a :class:`SpecError`, or a subclass the
+    caller names its own problems with) if it cannot be read, is not UTF-8 or not valid
+    TOML (the message names the file, and tomllib's line and column)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise error(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        return _tomllib(error).loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a UTF-8 TOML file") from None
+    except SpecError:
+        raise
+    except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
+        raise error(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
