@@ -23,8 +23,8 @@ from .component import Refusal
 
 __all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
            "get_booleans", "set_booleans", "enter_initialization", "exit_initialization",
-           "initial_values", "log", "guarded", "TableSlave", "pack_state",
-           "unpack_state", "unpack_state_or_none", "Fmi2Status"]
+           "initial_values", "log", "guarded", "TableSlave", "pack_fmu_state",
+           "unpack_fmu_state", "unpack_fmu_state_or_none", "Fmi2Status"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
@@ -137,27 +137,27 @@ def guarded(slave, what: str, fn, *args, failure=False):
         return failure
 
 
-def pack_state(magic: str, state) -> bytes:
+def pack_fmu_state(magic: str, state) -> bytes:
     """Bytes of a state made of (nested) tuples/lists of floats, ints, bools, strings and
     None. JSON writes floats with ``repr``, so they round-trip bit for bit (NaN and
     infinities included)."""
     return (magic + "\n" + json.dumps(state, allow_nan=True, separators=(",", ":"))).encode()
 
 
-def unpack_state(magic: str, data: bytes):
-    """The state packed by :func:`pack_state`, lists in place of tuples."""
+def unpack_fmu_state(magic: str, data: bytes):
+    """The state packed by :func:`pack_fmu_state`, lists in place of tuples."""
     head, _, body = bytes(data).partition(b"\n")
     if head.decode() != magic:
         raise ValueError(f"not a {magic} FMU state (header {head[:32]!r})")
     return json.loads(body)
 
 
-def unpack_state_or_none(magic: str, data: bytes):
-    """:func:`unpack_state`, or None for bytes that are not such a state (called on the
+def unpack_fmu_state_or_none(magic: str, data: bytes):
+    """:func:`unpack_fmu_state`, or None for bytes that are not such a state (called on the
     class by the C wrapper, where an exception would be fatal); restoring None is then
     refused with a logged error."""
     try:
-        return unpack_state(magic, data)
+        return unpack_fmu_state(magic, data)
     except Exception:  # noqa: BLE001
         return None
 
@@ -300,8 +300,8 @@ class TableSlave(Fmi2Slave):
 
     @classmethod
     def _fmu_state_to_bytes(cls, state):
-        return pack_state(cls.STATE_MAGIC, state)
+        return pack_fmu_state(cls.STATE_MAGIC, state)
 
     @classmethod
     def _fmu_state_from_bytes(cls, data):
-        return unpack_state_or_none(cls.STATE_MAGIC, data)
+        return unpack_fmu_state_or_none(cls.STATE_MAGIC, data)

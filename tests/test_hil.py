@@ -76,10 +76,11 @@ def test_wire_format_round_trip_and_drop_reasons():
     d = bridge.pack_command(7, [0.1, -0.2, 3.0])
     assert d[:4] == b"CCMD" and struct.unpack_from("<4sHHQ", d) == (b"CCMD", 1, 3, 7)
     assert bridge.unpack_command(d, 3) == (7, (0.1, -0.2, 3.0))
-    s = bridge.pack_state(12, 1_700_000_000_000_000_000, 0.12, [1.0, 2.0])
+    s = bridge.pack_state_datagram(12, 1_700_000_000_000_000_000, 0.12, [1.0, 2.0])
     assert struct.unpack_from("<4sHHQqd", s) == (b"CSTA", 1, 2, 12, 1_700_000_000_000_000_000,
                                                  0.12)
-    assert bridge.unpack_state(s, 2) == (12, 1_700_000_000_000_000_000, 0.12, (1.0, 2.0))
+    assert bridge.unpack_state_datagram(s, 2) == (12, 1_700_000_000_000_000_000, 0.12,
+                                                  (1.0, 2.0))
     bad = {"short": d[:10], "magic": b"XCMD" + d[4:], "version": d[:4] + b"\x02\x00" + d[6:],
            "count": bridge.pack_command(8, [0.0, 0.0]), "length": d[:-3],
            "nonfinite": bridge.pack_command(9, [0.0, math.nan, 0.0])}
@@ -203,7 +204,7 @@ STATES = ["crane.slew.rate", "crane.slew.angle", "bench.watchdog", "bench.status
 
 def _recv_state(sock, m):
     data, _ = sock.recvfrom(65536)
-    return bridge.unpack_state(data, m)
+    return bridge.unpack_state_datagram(data, m)
 
 
 def test_watchdog_and_garbage(ssp, tmp_path):

@@ -84,7 +84,7 @@ def test_freeze_and_drop_states(ssp, tmp_path):
         rx.sendto(bridge.pack_command(1, [0.05, 0.0, 0.0]), addr)     # slew, once
         while True:
             try:
-                k, _w, t, st = bridge.unpack_state(rx.recvfrom(65536)[0], len(STATES))
+                k, _w, t, st = bridge.unpack_state_datagram(rx.recvfrom(65536)[0], len(STATES))
             except socket.timeout:
                 break
             frames[k] = (t, st)

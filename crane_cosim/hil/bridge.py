@@ -12,6 +12,9 @@ Wire format, little-endian, version 1 (``crane-cosim hil --describe`` prints it 
   (s); then ``m`` float64 in the order of the state signal list (``--states``). Frame 0 is
   the initial state (its wall-clock time is that of the end of initialisation).
 
+"State" in this module is the bench's outgoing signals of a frame (the state datagram, the
+``--states`` list), not an FMU state (``fmi2GetFMUstate``) nor the crane's coordinates.
+
 Bench signals (not FMU variables) that a state list may name: ``bench.watchdog`` (1.0 while
 the watchdog holds the drives, else 0.0), ``bench.status`` (0 running, 1 stopped by a
 refusal) and ``bench.command.seq`` (the sequence number of the command in force for the
@@ -34,7 +37,8 @@ import time
 from typing import Sequence
 
 __all__ = ["CMD_FORMAT", "CMD_MAGIC", "STATE_FORMAT", "STATE_MAGIC", "VERSION", "BadDatagram",
-           "pack_command", "unpack_command", "pack_state", "unpack_state", "describe",
+           "pack_command", "unpack_command", "pack_state_datagram", "unpack_state_datagram",
+           "describe",
            "BENCH_SIGNALS", "DROP_REASONS", "CommandSource", "StateSender", "parse_address"]
 
 VERSION = 1
@@ -88,12 +92,13 @@ def unpack_command(data: bytes, n: int) -> tuple[int, tuple[float, ...]]:
     return seq, values
 
 
-def pack_state(frame: int, wall_ns: int, t: float, values: Sequence[float]) -> bytes:
+def pack_state_datagram(frame: int, wall_ns: int, t: float,
+                        values: Sequence[float]) -> bytes:
     return _STATE.pack(STATE_MAGIC, VERSION, len(values), frame, wall_ns, t) + struct.pack(
         f"<{len(values)}d", *values)
 
 
-def unpack_state(data: bytes, m: int | None = None):
+def unpack_state_datagram(data: bytes, m: int | None = None):
     """``(frame, wall_ns, t, values)`` of a state datagram (``m``: the expected count)."""
     if len(data) < _STATE.size:
         raise BadDatagram("short")
@@ -281,7 +286,7 @@ class StateSender:
         if dest is None:
             return
         try:
-            self.sock.sendto(pack_state(self.frame, self.wall_ns, self.t, row), dest)
+            self.sock.sendto(pack_state_datagram(self.frame, self.wall_ns, self.t, row), dest)
             self.sent += 1
         except OSError:                       # nobody listening (ECONNREFUSED), a full buffer
             self.send_errors += 1

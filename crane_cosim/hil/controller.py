@@ -45,7 +45,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from .bridge import BadDatagram, pack_command, parse_address, unpack_state
+from .bridge import BadDatagram, pack_command, parse_address, unpack_state_datagram
 from .stats import Histogram
 
 __all__ = ["ControllerOptions", "run_controller", "AntiSway"]
@@ -193,7 +193,7 @@ def _loop(opts, sock, bench, law, commands, states, i_alpha, i_px, i_py, i_seq, 
             now_ns = time.time_ns()
             last_rx = time.monotonic()
             try:
-                frame, wall_ns, t, st = unpack_state(data, m)
+                frame, wall_ns, t, st = unpack_state_datagram(data, m)
             except BadDatagram:
                 continue
             if frame <= last_frame:
