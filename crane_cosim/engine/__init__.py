@@ -5,7 +5,11 @@
 * :mod:`.algorithm` -- the fixed-step Jacobi data flow;
 * :mod:`.manipulators` -- sources, input filters and output filters of values;
 * :mod:`.observers` -- CSV streaming, memory, progress;
-* :mod:`.execution` -- :class:`Execution`, the object that owns a running system.
+* :mod:`.execution` -- :class:`Execution`, the object that owns a running system;
+* :mod:`.checkpoint` -- an execution's whole state in one file;
+* :mod:`.ssv` -- SSP parameter-values files, read and written;
+* :mod:`.files` -- the file utilities of every layer: atomic writes, zip rewriting, TOML
+  input files.
 """
 
 from .execution import Execution, ExecutionState, split_name

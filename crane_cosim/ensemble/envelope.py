@@ -23,6 +23,8 @@ import io
 import math
 from pathlib import Path
 
+from ..engine.files import atomic_write
+
 __all__ = ["run_envelope", "envelope_table", "plot_envelope"]
 
 SLACK = 1e6          # utilisation of a run whose rope went slack (or that was refused)
@@ -224,8 +226,8 @@ def plot_envelope(rows, table, png, max_offset, max_swing, slack_counts=True,
     fig.tight_layout()
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = png.with_name(f".{png.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(png)
+    try:
+        atomic_write(png, lambda f: fig.savefig(f, format="png"))
+    finally:
+        plt.close(fig)
     return png
