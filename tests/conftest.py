@@ -1,3 +1,5 @@
+"""The tests' shared fixtures; the helpers that are not fixtures are in ``fmu_host.py``."""
+
 import os
 import sys
 
@@ -14,3 +16,43 @@ def fmus(tmp_path_factory):
     paths = fmu_host.build_fmus(tmp_path_factory.mktemp("fmus"))
     yield paths
     fmu_host.cleanup()
+
+
+@pytest.fixture(scope="session")
+def ssp(fmus):
+    """The session's CraneWind.ssp, as a command-line word."""
+    return str(fmus["SSP"])
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmus, tmp_path_factory):
+    """Each FMU extracted once per test module: ``{name: Unzipped(dir, md)}``."""
+    import fmu_host
+
+    base = tmp_path_factory.mktemp("unzipped")
+    return {name: fmu_host.unzip(fmus[name], base / name) for name in ("Crane", "Wind")}
+
+
+@pytest.fixture(scope="session")
+def bare_c_host(tmp_path_factory):
+    """The compiled C host and the (empty) environment it runs in, for FMUs that carry their
+    own Python runtime (``.exe``, ``.env``)."""
+    from types import SimpleNamespace
+
+    import fmu_host
+
+    exe = fmu_host.compile_c_host(tmp_path_factory.mktemp("c_host"))
+    return SimpleNamespace(exe=exe, env=dict(fmu_host.C_ENV))
+
+
+@pytest.fixture(scope="session")
+def c_host(bare_c_host):
+    """:func:`bare_c_host`, skipping where this Python has no shared libpython (an FMU built
+    here could not load it in a C host)."""
+    import sysconfig
+
+    libdir, ldlib = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        pytest.skip(f"no shared libpython to run the FMUs in a C host (LIBDIR/LDLIBRARY = "
+                    f"{libdir}/{ldlib})")
+    return bare_c_host

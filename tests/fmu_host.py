@@ -1,14 +1,18 @@
-"""fmpy host helpers for the FMU tests: build once per session, open slaves with a logger
-that records every message, step with integer step counts."""
+"""The tests' helpers that are not fixtures (those are in ``conftest.py``): build the FMUs,
+run the command line, open FMUs in fmpy with a logger that records every message, compile
+and run the C host (``tests/c_host/fmi2_host.c``), free ports. No test module imports
+another test module: what two of them share is here."""
 
 from __future__ import annotations
 
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
 from ctypes import byref
 from pathlib import Path
+from typing import NamedTuple
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import calloc, free
@@ -22,6 +26,10 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the communication step of the C host's runs, s
+H = 0.01
+SLEW = 0.03                   # rad/s, the slew-rate command of the host comparisons
+WIND_PARAMS = {"mean.speed": 9.35, "turbulence.intensity": 0.15, "onset.time": 0.5}
 
 
 def build_fmus(out: Path) -> dict[str, Path]:
@@ -34,7 +42,8 @@ def build_fmus(out: Path) -> dict[str, Path]:
     return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu", "SSP": out / "CraneWind.ssp"}
 
 
-#: the command line, run as a user would (in a fresh process)
+#: the command line, run as a user would (in a fresh process; ``python -m crane_cosim.cli``
+#: is the console script's ``entry()``)
 EXE = [sys.executable, "-m", "crane_cosim.cli"]
 
 
@@ -45,6 +54,24 @@ def crane_cosim(*args, check=True, timeout=300):
     if check:
         assert r.returncode == 0, r.stderr
     return r
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port of 127.0.0.1 free now (UDP by default; ``socket.SOCK_STREAM`` for TCP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Unzipped(NamedTuple):
+    """An extracted FMU: its folder and model description."""
+    dir: Path
+    md: object
+
+
+def unzip(fmu: Path, folder: Path) -> Unzipped:
+    d = Path(extract(str(fmu), unzipdir=str(folder)))
+    return Unzipped(d, read_model_description(str(d)))
 
 
 def read_record(text: str) -> dict[str, list[str]]:
@@ -124,3 +151,75 @@ def cleanup():
     for d in Slave._unzipped.values():
         shutil.rmtree(d, ignore_errors=True)
     Slave._unzipped.clear()
+
+
+# --- the C host ----------------------------------------------------------------------------
+
+C_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
+#: everything the C host gets from its environment: no LD_PRELOAD, no PYTHONHOME, no
+#: PYTHONPATH. The FMU's native FMI layer finds and loads the Python it was built with.
+C_ENV = {"PATH": "/usr/bin:/bin"}
+
+C_CASES = {
+    # FMU: (steps, Real parameters, constant Real inputs)
+    "Crane": (1000, {"payload.mass": 10e3, "rope.length.start": 42.0},
+              {"slew.rate.cmd": SLEW, "wind.head.vel.x": 5.0, "wind.payload.vel.y": 3.0}),
+    "Wind": (300, WIND_PARAMS, {"head.height": 120.0, "payload.height": 60.0}),
+}
+
+
+def compile_c_host(out_dir: Path) -> Path:
+    """``tests/c_host/fmi2_host.c`` compiled into ``out_dir`` (skips without gcc)."""
+    import pytest
+
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc to compile the C host")
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    exe = out_dir / "fmi2_host"
+    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(C_HOST),
+                        "-ldl"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit=False, env=None,
+               extra=(), timeout=120):
+    """Run the C host on the extracted FMU; returns (process, stdout lines, {output: value})."""
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(c_host.exe), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(n),
+            repr(H)]
+    for kind, values in (("p", params), ("u", inputs)):
+        for name, value in values.items():
+            args += [kind, str(vr[name]), repr(float(value))]
+    for name in outputs:
+        args += ["o", str(vr[name])]
+    if fast_exit:
+        args.append("--quick-exit")
+    args += list(extra)
+    r = subprocess.run(args, env=c_host.env if env is None else env, capture_output=True,
+                       text=True, timeout=timeout, cwd=unzipped)
+    lines = r.stdout.splitlines()
+    name_of = {str(vr[name]): name for name in outputs}
+    values = {}
+    for line in lines:
+        key, _, value = line.partition(" ")
+        if key in name_of:
+            values[name_of[key]] = float(value)
+    return r, lines, values
+
+
+def fmpy_reference(path, params, inputs, n):
+    """Every Real output after the C host's scenario, run through fmpy."""
+    s = Slave(path, name="fmpy-reference").init(reals=params)
+    try:
+        for k in range(n):
+            s.set(inputs)
+            s.fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+        ref = s.out()
+        assert s.errors() == ""
+    finally:
+        s.close()
+    return ref

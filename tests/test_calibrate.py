@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +16,8 @@ import pytest
 from crane_cosim.calibrate.fit import target_values
 from crane_cosim.calibrate.spec import parse_spec
 
-CLI = [sys.executable, "-m", "crane_cosim.cli"]
+from fmu_host import EXE
+
 TIMEOUT = 600
 
 KY = 165451.0                      # the default lateral boom-head stiffness, N/m
@@ -78,7 +78,7 @@ def recovered(fmus, tmp_path_factory):
     d = tmp_path_factory.mktemp("synth")
     _measured(fmus, d / "measured.csv")
     (d / "synth.toml").write_text(SPEC.format(ky_start=2 * KY, stop=STOP))
-    r = subprocess.run(CLI + ["calibrate", str(d / "synth.toml"), "--ssp", str(fmus["SSP"]),
+    r = subprocess.run(EXE + ["calibrate", str(d / "synth.toml"), "--ssp", str(fmus["SSP"]),
                               "--workers", "2", "--out", str(d / "out"),
                               "--ssp-out", str(d / "fitted.ssp")],
                        capture_output=True, text=True, timeout=TIMEOUT)
@@ -138,7 +138,7 @@ def test_the_fitted_sets_run_through_the_ssp(recovered, fmus):
             system.parameters("paper-slew-50t")["wind"]
     finally:
         system.close()
-    run = subprocess.run(CLI + ["run", "paper-slew-50t", "--ssp", str(d / "fitted.ssp"),
+    run = subprocess.run(EXE + ["run", "paper-slew-50t", "--ssp", str(d / "fitted.ssp"),
                                 "--parameter-set", "synth-50t", "--stop", "2", "--no-plots",
                                 "--no-progress", "--out", str(d / "run")],
                          capture_output=True, text=True, timeout=120)
@@ -174,7 +174,7 @@ def test_a_bad_spec_exits_2_with_one_line_naming_the_key(fmus, tmp_path, case, k
     else:
         text = case + series.replace('"swing_y_deg"', '"other"')
     (tmp_path / "bad.toml").write_text(text)
-    r = subprocess.run(CLI + ["calibrate", str(tmp_path / "bad.toml"), "--ssp",
+    r = subprocess.run(EXE + ["calibrate", str(tmp_path / "bad.toml"), "--ssp",
                               str(fmus["SSP"]), "--workers", "0", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, (r.returncode, r.stderr)
@@ -258,7 +258,7 @@ def test_ctrl_c_ends_a_calibration_with_130_and_writes_nothing(fmus, tmp_path):
         '[targets.a]\nscenario = "paper-slew-50t"\nstop = 20.0\ncsv = "measured.csv"\n'
         'signals = { "crane.payload.swing.y" = "y" }\nunit = "deg"\n'
         '[fit]\nmax_evaluations = 200\nftol = 1e-12\nxtol = 1e-12\n')
-    p = subprocess.Popen(CLI + ["calibrate", str(tmp_path / "c.toml"), "--ssp", str(fmus["SSP"]),
+    p = subprocess.Popen(EXE + ["calibrate", str(tmp_path / "c.toml"), "--ssp", str(fmus["SSP"]),
                                 "--workers", "0", "--out", str(tmp_path / "o")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

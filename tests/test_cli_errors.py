@@ -6,7 +6,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 import zipfile
 
@@ -14,11 +13,11 @@ import pytest
 
 from crane_cosim.engine import read_csv
 
-CLI = [sys.executable, "-m", "crane_cosim.cli"]
+from fmu_host import EXE
 
 
 def cli(*args, cwd=None, env=None, timeout=300):
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout,
+    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=timeout,
                           cwd=cwd, env=env)
 
 
@@ -111,7 +110,7 @@ def test_a_signal_ends_the_run_with_every_row_and_no_temporary_folder(run_args, 
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}
-    p = subprocess.Popen([*CLI, *run_args, "--stop", "100000", "--name", "long"], env=env,
+    p = subprocess.Popen([*EXE, *run_args, "--stop", "100000", "--name", "long"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         out = tmp_path / "out"

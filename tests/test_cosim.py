@@ -4,7 +4,6 @@ monolithic solution, reproducibility, failures, the command line."""
 import csv
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,8 @@ from crane_fmu import (
     static_equilibrium,
 )
 from crane_fmu.interface import SOLVER_DEFAULTS
+
+from fmu_host import EXE
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -222,8 +223,7 @@ def test_a_discarded_step_stops_the_run_and_keeps_the_rows(fmus, tmp_path):
 
 
 def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
-    exe = [sys.executable, "-m", "crane_cosim.cli"]
-    r = subprocess.run(exe + ["run", "paper-slew-50t", "--ssp", str(fmus["SSP"]), "--stop", "20",
+    r = subprocess.run(EXE + ["run", "paper-slew-50t", "--ssp", str(fmus["SSP"]), "--stop", "20",
                               "--out", str(tmp_path), "--no-plots", "--hoist", "25"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
@@ -231,20 +231,20 @@ def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
     with open(tmp_path / "paper-slew-50t.csv") as f:
         n_rows = sum(1 for _ in csv.reader(f)) - 1
     assert n_rows > 10
-    r = subprocess.run(exe + ["run", "paper-slew-5t", "--ssp", str(fmus["SSP"])],
+    r = subprocess.run(EXE + ["run", "paper-slew-5t", "--ssp", str(fmus["SSP"])],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "valid" in r.stderr and "paper-slew-50t" in r.stderr
-    r = subprocess.run(exe + ["run", "--ssp", str(fmus["SSP"]), "--set", "crane.payload.mas=1",
+    r = subprocess.run(EXE + ["run", "--ssp", str(fmus["SSP"]), "--set", "crane.payload.mas=1",
                               "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "payload.mass" in r.stderr
-    r = subprocess.run(exe + ["list", "--ssp", str(fmus["SSP"])], capture_output=True, text=True,
+    r = subprocess.run(EXE + ["list", "--ssp", str(fmus["SSP"])], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0
     assert "paper-wind-10t" in r.stdout and "crane.payload.swing.x" in r.stdout
 
 
 def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([*EXE, "run", "--ssp", str(fmus["SSP"]),
                         "--out", str(tmp_path), "--stop", "100"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -260,7 +260,7 @@ def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
                                  abs=0.006)
     assert 1.0 < ours < 6.0
     assert data["time"][-1] == pytest.approx(100.0)
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "plot",
+    r = subprocess.run([*EXE, "plot",
                         str(tmp_path / "paper-slew-50t.csv"), "--out", str(tmp_path / "p")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and (tmp_path / "p" / "paper-slew-50t-swing.png").exists()
@@ -273,7 +273,7 @@ def test_bad_run_settings_are_refused_before_anything_runs(fmus, tmp_path):
                       (dict(output_interval=0.015), "output interval")):
         with pytest.raises(ValueError, match=match):
             run("paper-slew-50t", ssp=fmus["SSP"], out_dir=None, progress=False, **kw)
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "run", "--ssp", str(fmus["SSP"]),
+    r = subprocess.run([*EXE, "run", "--ssp", str(fmus["SSP"]),
                         "--step", "0", "--out", str(tmp_path)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "communication step" in r.stderr

@@ -24,7 +24,8 @@ from crane_cosim.ensemble.runner import METRICS  # noqa: E402
 from crane_cosim.ensemble.samples import sample_id  # noqa: E402
 from crane_cosim.ensemble.table import read_table  # noqa: E402
 
-CLI = [sys.executable, "-m", "crane_cosim.cli"]
+from fmu_host import EXE, free_port  # noqa: E402
+
 BIN = Path(sys.executable).parent
 TIMEOUT = 240
 
@@ -62,7 +63,7 @@ def _spec(tmp_path, text, name="spec"):
 
 
 def sweep(spec, out, ssp, *args, check=True, timeout=TIMEOUT):
-    r = subprocess.run(CLI + ["sweep", str(spec), "--out", str(out), "--ssp", str(ssp),
+    r = subprocess.run(EXE + ["sweep", str(spec), "--out", str(out), "--ssp", str(ssp),
                               "--no-progress", *args],
                        capture_output=True, text=True, timeout=timeout)
     if check:
@@ -153,15 +154,9 @@ def test_grid_on_two_workers_equals_serial_bitwise(serial_grid, fmus, tmp_path):
     assert d["time"][-1] == pytest.approx(5.0) and "crane.payload.swing.x" in d
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_external_scheduler_and_workers_give_the_same_table(serial_grid, fmus, tmp_path):
     spec, serial = serial_grid
-    port = _free_port()
+    port = free_port(socket.SOCK_STREAM)
     addr = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ)
     procs = []
@@ -253,7 +248,7 @@ def _wait_rows(out, n, proc, timeout=120):
 
 
 def _start_sweep(spec, out, ssp, *args):
-    return subprocess.Popen(CLI + ["sweep", str(spec), "--out", str(out), "--ssp", str(ssp),
+    return subprocess.Popen(EXE + ["sweep", str(spec), "--out", str(out), "--ssp", str(ssp),
                                    "--no-progress", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
@@ -389,7 +384,7 @@ def test_envelope_speed_is_where_the_percentile_reaches_the_limit():
 
 
 def test_envelope_command_writes_table_and_chart(fmus, tmp_path):
-    r = subprocess.run(CLI + ["envelope", "--ssp", str(fmus["SSP"]), "--masses", "10000,30000",
+    r = subprocess.run(EXE + ["envelope", "--ssp", str(fmus["SSP"]), "--masses", "10000,30000",
                               "--winds", "0,10,20", "--seeds", "2", "--stop", "5",
                               "--max-offset", "0.3", "--workers", "0", "--no-progress",
                               "--out", str(tmp_path / "env")],

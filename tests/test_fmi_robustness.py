@@ -12,14 +12,10 @@ import math
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
-from fmpy import extract, read_model_description
 
-from fmu_host import ROOT
-from test_fmu_hosts import C_CASES, C_ENV, run_c_host
-from test_native_layer import host  # noqa: F401  (fixture: the compiled C host)
+from fmu_host import C_CASES, C_ENV, ROOT, run_c_host
 
 TESTS = str(ROOT / "tests")
 TIMEOUT = 240
@@ -35,13 +31,6 @@ def run_py(code: str, *args, timeout=TIMEOUT) -> subprocess.CompletedProcess:
                               timeout=timeout, cwd=TESTS)
     except subprocess.TimeoutExpired as e:
         pytest.fail(f"hung: no result within {timeout} s\n{e.stdout}\n{e.stderr}")
-
-
-@pytest.fixture(scope="module")
-def unzipped(fmus, tmp_path_factory):
-    base = tmp_path_factory.mktemp("robust_unzipped")
-    return {name: Path(extract(str(fmus[name]), unzipdir=str(base / name)))
-            for name in ("Crane", "Wind")}
 
 
 # --- pointers ---------------------------------------------------------------------------
@@ -175,7 +164,7 @@ _WRONG_RESOURCES = """
 def test_a_wrong_resources_folder_does_not_latch(unzipped):
     """Before: an fmi2Instantiate naming the wrong resources folder latched that folder's
     GUID, and every later correct fmi2Instantiate in the process returned NULL."""
-    r = run_py(_WRONG_RESOURCES, unzipped["Wind"], unzipped["Crane"])
+    r = run_py(_WRONG_RESOURCES, unzipped["Wind"].dir, unzipped["Crane"].dir)
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     assert "wrong None" in r.stdout
     assert r.stdout.count("right True") == 3, r.stdout
@@ -221,7 +210,7 @@ def test_resources_leave_sys_path_with_the_last_instance_and_nothing_else_enters
     assert "PLANTED MODULE RAN" not in out
 
 
-def test_c_host_runs_no_pth_file_of_the_recorded_site_folders(host, unzipped, tmp_path):  # noqa: F811
+def test_c_host_runs_no_pth_file_of_the_recorded_site_folders(c_host, unzipped, tmp_path):
     """Before: the C-host runtime added the recorded site folders with site.addsitedir, so a
     .pth file planted there ran. (The recorded folders are replaced here through
     CRANE_COSIM_PYTHON_PATH by a planted one plus this environment's own.)"""
@@ -232,10 +221,9 @@ def test_c_host_runs_no_pth_file_of_the_recorded_site_folders(host, unzipped, tm
     marker = tmp_path / "pth-ran"
     (planted / "evil.pth").write_text(f"import os; open({str(marker)!r}, 'w').close()\n")
     paths = [str(planted), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
-    d = unzipped["Wind"]
-    md = read_model_description(str(d))
+    d, md = unzipped["Wind"]
     n, params, inputs = C_CASES["Wind"]
-    r, _, _ = run_c_host(host, d, md, 5, params, inputs, [],
+    r, _, _ = run_c_host(c_host, d, md, 5, params, inputs, [],
                          env={**C_ENV, "CRANE_COSIM_PYTHON_PATH": ":".join(paths)})
     assert r.returncode == 0, r.stderr[-3000:]
     assert not marker.exists()

@@ -11,10 +11,7 @@ its onset at 0.5 s. The wind is *not* connected to the crane in the libcosim run
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
 import sys
-import sysconfig
 import threading
 from pathlib import Path
 from types import SimpleNamespace
@@ -23,16 +20,13 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmu_host import Slave
+from fmu_host import C_CASES, SLEW, WIND_PARAMS, H, Slave, fmpy_reference, run_c_host
 
 NS = 1_000_000_000            # libcosim time unit: integer nanoseconds
 H_NS = 10_000_000             # communication step, 10 ms
-H = 0.01
 N = 250                       # steps of the libcosim runs (2.5 s)
 K_SLEW = 20                   # the slew command applies from step K_SLEW (t = 0.2 s)
-SLEW = 0.03                   # rad/s
 CRANE_PARAMS = {"payload.mass": 10e3}
-WIND_PARAMS = {"mean.speed": 9.35, "turbulence.intensity": 0.15, "onset.time": 0.5}
 OBSERVED = {"Crane": ("payload.swing.y", "boom.head.deflection.z"),
             "Wind": ("head.vel.x", "payload.vel.y")}
 #: fmpy with its own step arithmetic (t = k * 0.01) against libcosim (t from integer ns):
@@ -249,86 +243,6 @@ def test_libcosim_two_cranes_two_winds_in_worker_threads(cosim, fmus):
 
 
 # --- C host ------------------------------------------------------------------------------
-
-C_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
-#: everything the C host gets from its environment: no LD_PRELOAD, no PYTHONHOME, no
-#: PYTHONPATH. The FMU's native FMI layer finds and loads the Python it was built with.
-C_ENV = {"PATH": "/usr/bin:/bin"}
-
-
-def compile_c_host(out_dir: Path) -> Path:
-    """``tests/c_host/fmi2_host.c`` compiled into ``out_dir`` (skips without gcc)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("no gcc to compile the C host")
-    import fmpy
-
-    headers = Path(fmpy.__file__).parent / "c-code"
-    exe = out_dir / "fmi2_host"
-    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(C_HOST),
-                        "-ldl"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    return exe
-
-
-@pytest.fixture(scope="module")
-def c_host(tmp_path_factory):
-    """The compiled C host and the (empty) environment it runs in."""
-    libdir, ldlib = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        pytest.skip(f"no shared libpython to run the FMUs in a C host (LIBDIR/LDLIBRARY = "
-                    f"{libdir}/{ldlib})")
-    exe = compile_c_host(tmp_path_factory.mktemp("c_host"))
-    return SimpleNamespace(exe=exe, env=dict(C_ENV))
-
-
-C_CASES = {
-    # FMU: (steps, Real parameters, constant Real inputs)
-    "Crane": (1000, {"payload.mass": 10e3, "rope.length.start": 42.0},
-              {"slew.rate.cmd": SLEW, "wind.head.vel.x": 5.0, "wind.payload.vel.y": 3.0}),
-    "Wind": (300, WIND_PARAMS, {"head.height": 120.0, "payload.height": 60.0}),
-}
-
-
-def run_c_host(c_host, unzipped, md, n, params, inputs, outputs, fast_exit=False, env=None,
-               extra=(), timeout=120):
-    """Run the C host on the extracted FMU; returns (process, stdout lines, {output: value})."""
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    args = [str(c_host.exe), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(n),
-            repr(H)]
-    for kind, values in (("p", params), ("u", inputs)):
-        for name, value in values.items():
-            args += [kind, str(vr[name]), repr(float(value))]
-    for name in outputs:
-        args += ["o", str(vr[name])]
-    if fast_exit:
-        args.append("--quick-exit")
-    args += list(extra)
-    r = subprocess.run(args, env=c_host.env if env is None else env, capture_output=True,
-                       text=True, timeout=timeout, cwd=unzipped)
-    lines = r.stdout.splitlines()
-    name_of = {str(vr[name]): name for name in outputs}
-    values = {}
-    for line in lines:
-        key, _, value = line.partition(" ")
-        if key in name_of:
-            values[name_of[key]] = float(value)
-    return r, lines, values
-
-
-def fmpy_reference(path, params, inputs, n):
-    """Every Real output after the C host's scenario, run through fmpy."""
-    s = Slave(path, name="fmpy-reference").init(reals=params)
-    try:
-        for k in range(n):
-            s.set(inputs)
-            s.fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
-        ref = s.out()
-        assert s.errors() == ""
-    finally:
-        s.close()
-    return ref
-
 
 @pytest.mark.parametrize("fmu", ["Crane", "Wind"])
 def test_c_host_steps_the_fmu_as_fmpy_does(c_host, fmus, tmp_path, fmu):

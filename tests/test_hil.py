@@ -16,7 +16,6 @@ import signal
 import socket
 import struct
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,12 +26,7 @@ from crane_cosim.engine.observers import read_csv
 from crane_cosim.hil import bridge
 from crane_cosim.hil.stats import Histogram
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
-
-
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
+from fmu_host import EXE, free_port
 
 
 class Bench:
@@ -137,14 +131,6 @@ def test_bad_usage_exit_2_one_line(ssp, tmp_path, case):
 
 
 # -- closed loop --------------------------------------------------------------------------
-def free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _controller(port, *args):
     """The controller first (it knocks until the bench answers), so the bench's first frame
     already has its command."""

@@ -8,7 +8,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,13 +18,9 @@ from crane_cosim.engine.observers import read_csv
 from crane_cosim.faults import DropDecision
 from crane_cosim.hil import bridge
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from fmu_host import EXE
+
 H = 0.01
-
-
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
 
 
 def _start(ssp, out, *args):

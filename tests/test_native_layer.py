@@ -25,11 +25,9 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from fmu_host import ROOT, Slave, read_record
-from test_fmu_hosts import C_CASES, C_ENV, H, compile_c_host, fmpy_reference, run_c_host
+from fmu_host import C_CASES, C_ENV, ROOT, H, Slave, fmpy_reference, read_record, run_c_host
 
 RUNS = 20                       # repetitions the issue asks for
 RECORD = "resources/crane_cosim_python.cfg"
@@ -44,25 +42,6 @@ def pythonfmu_binary(platform: str) -> bytes:
     f = next(f for f in dist.files if f"resources/binaries/{platform}/" in str(f)
              and f.suffix in (".so", ".dll"))
     return Path(dist.locate_file(f)).read_bytes()
-
-
-@pytest.fixture(scope="module")
-def host(tmp_path_factory):
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        pytest.skip("this Python has no shared libpython: no C host can load the FMUs")
-    return SimpleNamespace(exe=compile_c_host(tmp_path_factory.mktemp("c_host")),
-                           env=dict(C_ENV))
-
-
-@pytest.fixture(scope="module")
-def unzipped(fmus, tmp_path_factory):
-    """Each FMU extracted once for this module: {name: (folder, model description)}."""
-    base = tmp_path_factory.mktemp("native_unzipped")
-    out = {}
-    for name in ("Crane", "Wind"):
-        d = Path(extract(str(fmus[name]), unzipdir=str(base / name)))
-        out[name] = (d, read_model_description(str(d)))
-    return out
 
 
 # --- what the FMUs carry -------------------------------------------------------------------
@@ -125,24 +104,24 @@ def test_loader_has_no_python_symbols_and_nothing_links_libpython(unzipped, name
 
 # --- C hosts without any Python set-up -----------------------------------------------------
 
-def _c_runs(host, unzipped, name, runs, workers=2):
+def _c_runs(c_host, unzipped, name, runs, workers=2):
     d, md = unzipped[name]
     n, params, inputs = C_CASES[name]
     outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
     with ThreadPoolExecutor(workers) as pool:
         results = list(pool.map(
-            lambda _: run_c_host(host, d, md, n, params, inputs, outputs), range(runs)))
+            lambda _: run_c_host(c_host, d, md, n, params, inputs, outputs), range(runs)))
     return results, outputs, n, params, inputs
 
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_c_host_twenty_runs_exit_0_with_fmpys_outputs(host, fmus, unzipped, name):
+def test_c_host_twenty_runs_exit_0_with_fmpys_outputs(c_host, fmus, unzipped, name):
     """20 processes (two at a time), each: dlopen, instantiate, initialise, the case's steps
     (1000 for the crane), terminate, free, return from main. Environment: PATH only (no
     LD_PRELOAD, PYTHONHOME, PYTHONPATH). Every run exits 0 and gives bitwise fmpy's
     outputs. (pythonfmu's stock binary cannot even be loaded like this: undefined symbol
     _Py_NoneStruct; with LD_PRELOAD it aborts at exit.)"""
-    results, outputs, n, params, inputs = _c_runs(host, unzipped, name, RUNS)
+    results, outputs, n, params, inputs = _c_runs(c_host, unzipped, name, RUNS)
     codes = [r.returncode for r, _, _ in results]
     print(f"{name}: exit codes over {RUNS} runs: {codes}")
     bad = [(r.returncode, r.stderr[-2000:]) for r, lines, _ in results
@@ -154,14 +133,14 @@ def test_c_host_twenty_runs_exit_0_with_fmpys_outputs(host, fmus, unzipped, name
         assert values == want
 
 
-def test_c_host_without_its_python_fails_cleanly_with_a_message(host, unzipped, tmp_path):
+def test_c_host_without_its_python_fails_cleanly_with_a_message(c_host, unzipped, tmp_path):
     """A missing libpython, a missing home, a wrong version in the record and a wrong site
     path: fmi2Instantiate returns NULL (host exit 3) with the reason in the log; no crash."""
     d, md = unzipped["Wind"]
     n, params, inputs = C_CASES["Wind"]
 
     def run(env, folder=d):
-        r, _, _ = run_c_host(host, folder, md, 5, params, inputs, [], env={**C_ENV, **env})
+        r, _, _ = run_c_host(c_host, folder, md, 5, params, inputs, [], env={**C_ENV, **env})
         assert r.returncode == 3, (r.returncode, r.stderr)
         assert "fmi2Instantiate failed" in r.stderr
         return r.stderr
@@ -187,7 +166,7 @@ def _counts(stdout: str, key: str) -> dict[int, int]:
 
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_no_leak_per_instantiate_free_cycle(host, unzipped, name):
+def test_no_leak_per_instantiate_free_cycle(c_host, unzipped, name):
     """2000 cycles of instantiate, initialise, 5 steps (inputs set before each), get,
     terminate, free in one C host process. After a full garbage collection, the number of
     Python objects alive and the malloc heap in use must not grow from cycle 1000 to 2000:
@@ -195,7 +174,7 @@ def test_no_leak_per_instantiate_free_cycle(host, unzipped, name):
     191 objects and 4.5 kB per cycle.)"""
     d, md = unzipped[name]
     _, params, inputs = C_CASES[name]
-    r, _, _ = run_c_host(host, d, md, 5, params, inputs, [], extra=["--cycles", "2000"],
+    r, _, _ = run_c_host(c_host, d, md, 5, params, inputs, [], extra=["--cycles", "2000"],
                          timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     blocks, heap = _counts(r.stdout, "pyblocks"), _counts(r.stdout, "heap")
@@ -226,7 +205,7 @@ def _valgrind_errors(log: str, ours: str):
     return errors, mine
 
 
-def test_valgrind_memcheck_of_the_c_host(host, unzipped):
+def test_valgrind_memcheck_of_the_c_host(c_host, unzipped):
     """The C host under valgrind memcheck, Crane and Wind at the same time: 3 cycles of
     instantiate .. free, each with 20 steps and an fmi2GetReal of a value reference that
     does not exist (a Python exception: fmi2Error, the instance goes on). No invalid read,
@@ -241,7 +220,7 @@ def test_valgrind_memcheck_of_the_c_host(host, unzipped):
         d, md = unzipped[name]
         _, params, inputs = C_CASES[name]
         args = [vg, "--tool=memcheck", "--error-limit=no", "--num-callers=30",
-                str(host.exe), str(d), name, md.guid, "20", repr(H)]
+                str(c_host.exe), str(d), name, md.guid, "20", repr(H)]
         vr = {v.name: v.valueReference for v in md.modelVariables}
         for k, v in inputs.items():
             args += ["u", str(vr[k]), repr(float(v))]

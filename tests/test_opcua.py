@@ -26,20 +26,7 @@ from asyncua import Client, ua  # noqa: E402
 from crane_cosim.engine.observers import read_csv  # noqa: E402
 from crane_cosim.hil import opcua  # noqa: E402
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
-
-
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
-
-
-def free_tcp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from fmu_host import EXE, free_port  # noqa: E402
 
 
 class OpcuaBench:
@@ -48,7 +35,7 @@ class OpcuaBench:
     def __init__(self, ssp, out, *args, timeout=90):
         self.out = Path(out)
         for _attempt in range(3):                 # (a port taken between probe and bind)
-            self.url = f"opc.tcp://127.0.0.1:{free_tcp_port()}/crane-cosim"
+            self.url = f"opc.tcp://127.0.0.1:{free_port(socket.SOCK_STREAM)}/crane-cosim"
             self.p = subprocess.Popen(
                 [*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out", str(out),
                  "--stats-json", str(self.out / "stats.json"), "--factor", "4", "--quiet",

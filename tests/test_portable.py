@@ -41,19 +41,12 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmu_host import ROOT, read_record
-from test_fmu_hosts import C_ENV, compile_c_host
+from fmu_host import C_CASES, C_ENV, ROOT, read_record
 
 PY = f"{sys.version_info.major}.{sys.version_info.minor}"
 RECORD = "resources/crane_cosim_python.cfg"
 TESTS = Path(__file__).resolve().parent
 STEPS = 1000
-CASES = {   # FMU: (Real parameters, constant Real inputs)
-    "Crane": ({"payload.mass": 10e3, "rope.length.start": 42.0},
-              {"slew.rate.cmd": 0.03, "wind.head.vel.x": 5.0, "wind.payload.vel.y": 3.0}),
-    "Wind": ({"mean.speed": 9.35, "turbulence.intensity": 0.15, "onset.time": 0.5},
-             {"head.height": 120.0, "payload.height": 60.0}),
-}
 OTHER_VERSIONS = [v for v in ("3.10", "3.12", "3.13") if v != PY]
 
 
@@ -65,39 +58,23 @@ def build_paths() -> list[str]:
     return sorted(p for p in ps if len(p) > 4)
 
 
-@pytest.fixture(scope="module")
-def unz(fmus, tmp_path_factory):
-    base = tmp_path_factory.mktemp("portable_unzipped")
-    out = {}
-    for name in ("Crane", "Wind"):
-        d = Path(extract(str(fmus[name]), unzipdir=str(base / name)))
-        out[name] = SimpleNamespace(dir=d, md=read_model_description(str(d)))
-    return out
-
-
-@pytest.fixture(scope="module")
-def chost(tmp_path_factory):
-    return SimpleNamespace(exe=compile_c_host(tmp_path_factory.mktemp("c_host_portable")),
-                           env=dict(C_ENV))
-
-
 def outputs_of(md):
     return [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
 
 
-def c_run(chost, u, name, env=None, n=STEPS, prefix=(), timeout=120, cwd="/"):
+def c_run(bare_c_host, u, name, env=None, n=STEPS, prefix=(), timeout=120, cwd="/"):
     """The C host on one FMU (run through ``prefix``, e.g. the mount namespace), its
     environment PATH and ``env`` only: (process, {output: value})."""
-    r, _, vals = _wrapped(chost, u, name, list(prefix), {**C_ENV, **(env or {})}, n, timeout,
+    r, _, vals = _wrapped(bare_c_host, u, name, list(prefix), {**C_ENV, **(env or {})}, n, timeout,
                           cwd)
     return r, vals
 
 
-def _wrapped(chost, u, name, prefix, env, n, timeout, cwd="/"):
-    params, inputs = CASES[name]
+def _wrapped(bare_c_host, u, name, prefix, env, n, timeout, cwd="/"):
+    _, params, inputs = C_CASES[name]
     vr = {v.name: v.valueReference for v in u.md.modelVariables}
     outs = outputs_of(u.md)
-    args = [*prefix, str(chost.exe), str(u.dir), u.md.coSimulation.modelIdentifier, u.md.guid,
+    args = [*prefix, str(bare_c_host.exe), str(u.dir), u.md.coSimulation.modelIdentifier, u.md.guid,
             str(n), repr(0.01)]
     for kind, values in (("p", params), ("u", inputs)):
         for k, v in values.items():
@@ -122,21 +99,21 @@ def report(r) -> str:
 # --- what the FMUs carry ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_no_path_of_the_build_machine_anywhere_in_the_fmu(unz, name):
+def test_no_path_of_the_build_machine_anywhere_in_the_fmu(unzipped, name):
     """Every byte of every unzipped file (the stdlib zip's members are stored, so they are
     searched too) is free of the build Python's prefix, the build venv and the checkout."""
     paths = [p.encode() for p in build_paths()]
     found = []
-    for f in sorted(unz[name].dir.rglob("*")):
+    for f in sorted(unzipped[name].dir.rglob("*")):
         if f.is_file():
             data = f.read_bytes()
-            found += [f"{f.relative_to(unz[name].dir)}: {p.decode()}" for p in paths
+            found += [f"{f.relative_to(unzipped[name].dir)}: {p.decode()}" for p in paths
                       if p in data]
     assert not found, "\n".join(found[:20])
 
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unz, name):
+def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unzipped, name):
     import numpy
 
     with zipfile.ZipFile(fmus[name]) as z:
@@ -145,16 +122,16 @@ def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unz, name
     assert rec["kind"] == ["portable"] and rec["version"] == [PY]
     assert rec["python"] == [sys.version.split()[0]]
     assert rec["numpy"] == [numpy.__version__]
-    assert rec["guid"] == [unz[name].md.guid]
+    assert rec["guid"] == [unzipped[name].md.guid]
     for key in ("libpython", "home", "stdlib", "site", "preload"):
         for v in rec.get(key, []):
             assert not v.startswith("/"), (key, v)
-            assert (unz[name].dir / "resources" / v).exists(), (key, v)
+            assert (unzipped[name].dir / "resources" / v).exists(), (key, v)
     for suffix in (".so", "-python.so", "-embed.so", "-worker"):
         assert f"binaries/linux64/{name}{suffix}" in names
     assert any(n.startswith("resources/python/site-packages/numpy/") for n in names)
     assert not any("/tests/" in n or "idlelib" in n or "tkinter" in n for n in names)
-    assert (unz[name].dir / "resources/python/lib" / f"python{PY.replace('.', '')}.zip"
+    assert (unzipped[name].dir / "resources/python/lib" / f"python{PY.replace('.', '')}.zip"
             ).is_file()
 
 
@@ -235,38 +212,38 @@ def no_python(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_c_host_on_a_machine_without_python_runs_bitwise_as_outside(chost, unz, no_python,
-                                                                   name):
+def test_c_host_on_a_machine_without_python_runs_bitwise_as_outside(bare_c_host, unzipped,
+                                                                   no_python, name):
     """Both FMUs in the C host, 1000 steps: outside, then in the namespace with nothing of
     Python left (in process: the embedded runtime; and out of process: the worker), exit 0
     and every Real output bitwise equal."""
-    outside, ref = c_run(chost, unz[name], name)
+    outside, ref = c_run(bare_c_host, unzipped[name], name)
     assert outside.returncode == 0 and "done rc 0" in outside.stdout, report(outside)
-    assert set(ref) == set(outputs_of(unz[name].md))
+    assert set(ref) == set(outputs_of(unzipped[name].md))
     for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
-        r, vals = c_run(chost, unz[name], name, env=env, prefix=no_python.prefix)
+        r, vals = c_run(bare_c_host, unzipped[name], name, env=env, prefix=no_python.prefix)
         assert r.returncode == 0 and r.stdout.splitlines()[-1] == "done rc 0", report(r)
         assert vals == ref, (env, {k: (vals.get(k), ref[k]) for k in ref
                                    if vals.get(k) != ref[k]})
 
 
-def test_nothing_needs_to_be_writable(chost, unz, no_python, tmp_path):
+def test_nothing_needs_to_be_writable(bare_c_host, unzipped, no_python, tmp_path):
     """The unzipped FMU on a read-only mount and TMPDIR naming a folder that does not exist:
     the FMU writes nothing (no .pyc files, no temporary files, a socketpair to its worker),
     so it runs, in process and out of process."""
-    u = unz["Wind"]
+    u = unzipped["Wind"]
     ro = tmp_path / "ro"
     shutil.copytree(u.dir, ro)
     ro_u = SimpleNamespace(dir=ro, md=u.md)
-    _, ref = c_run(chost, u, "Wind", n=50)
+    _, ref = c_run(bare_c_host, u, "Wind", n=50)
     for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
-        r, vals = c_run(chost, ro_u, "Wind", n=50, prefix=no_python.prefix,
+        r, vals = c_run(bare_c_host, ro_u, "Wind", n=50, prefix=no_python.prefix,
                         env={**env, "RO_DIR": str(ro), "TMPDIR": "/nonexistent/tmp"})
         assert r.returncode == 0, report(r)
         assert vals == ref
 
 
-def test_the_embedded_start_ignores_python_variables_and_the_current_folder(chost, unz,
+def test_the_embedded_start_ignores_python_variables_and_the_current_folder(bare_c_host, unzipped,
                                                                            tmp_path):
     """Isolated: PYTHONHOME naming nothing, PYTHONPATH and the current folder holding a numpy
     that raises on import, PYTHONSTARTUP, PYTHONNOUSERSITE unset: the C host runs as
@@ -275,12 +252,13 @@ def test_the_embedded_start_ignores_python_variables_and_the_current_folder(chos
     (trap / "numpy").mkdir(parents=True)
     (trap / "numpy" / "__init__.py").write_text("raise ImportError('the trap numpy')\n")
     (trap / "startup.py").write_text("raise SystemExit('PYTHONSTARTUP ran')\n")
-    _, ref = c_run(chost, unz["Crane"], "Crane", n=100)
+    _, ref = c_run(bare_c_host, unzipped["Crane"], "Crane", n=100)
     bad = {"PYTHONHOME": "/nonexistent", "PYTHONPATH": str(trap),
            "PYTHONSTARTUP": str(trap / "startup.py"), "PYTHONSAFEPATH": "",
            "PYTHONWARNINGS": "error"}
     for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
-        r, vals = c_run(chost, unz["Crane"], "Crane", n=100, env={**bad, **env}, cwd=trap)
+        r, vals = c_run(bare_c_host, unzipped["Crane"], "Crane", n=100, env={**bad, **env},
+                        cwd=trap)
         assert r.returncode == 0, report(r)
         assert vals == ref
 
@@ -291,30 +269,31 @@ def test_the_embedded_start_ignores_python_variables_and_the_current_folder(chos
                                      "resources/python/lib/libpython3.11.so.1.0",
                                      "resources/python/site-packages",
                                      "binaries/linux64/Wind-embed.so"])
-def test_a_damaged_runtime_is_refused_naming_what_is_missing(chost, unz, tmp_path, missing):
+def test_a_damaged_runtime_is_refused_naming_what_is_missing(bare_c_host, unzipped, tmp_path,
+                                                             missing):
     """In process and out of process (the worker's message reaches the host's logger):
     fmi2Instantiate returns NULL (the host's exit 3) with the missing path in an error
     message; no crash, no hang."""
     if PY != "3.11":
         missing = missing.replace("311", PY.replace(".", "")).replace("3.11", PY)
     copy = tmp_path / "Wind"
-    shutil.copytree(unz["Wind"].dir, copy)
+    shutil.copytree(unzipped["Wind"].dir, copy)
     target = copy / missing
     shutil.rmtree(target) if target.is_dir() else target.unlink()
-    u = SimpleNamespace(dir=copy, md=unz["Wind"].md)
+    u = SimpleNamespace(dir=copy, md=unzipped["Wind"].md)
     for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
-        r, _ = c_run(chost, u, "Wind", env=env, n=5, timeout=60)
+        r, _ = c_run(bare_c_host, u, "Wind", env=env, n=5, timeout=60)
         assert r.returncode == 3 and "fmi2Instantiate failed" in r.stderr, report(r)
         assert re.search(r"status 3 logStatusError\] fmi2Instantiate: .*embedded Python "
                          r"runtime is damaged: " + re.escape(str(target)) + " is missing",
                          r.stderr), report(r)
 
 
-def test_a_missing_worker_program_is_refused_naming_it(chost, unz, tmp_path):
+def test_a_missing_worker_program_is_refused_naming_it(bare_c_host, unzipped, tmp_path):
     copy = tmp_path / "Wind"
-    shutil.copytree(unz["Wind"].dir, copy)
+    shutil.copytree(unzipped["Wind"].dir, copy)
     (copy / "binaries/linux64/Wind-worker").unlink()
-    r, _ = c_run(chost, SimpleNamespace(dir=copy, md=unz["Wind"].md), "Wind", n=5,
+    r, _ = c_run(bare_c_host, SimpleNamespace(dir=copy, md=unzipped["Wind"].md), "Wind", n=5,
                  env={"CRANE_COSIM_OUT_OF_PROCESS": "1"}, timeout=60)
     assert r.returncode == 3, report(r)
     assert "CRANE_COSIM_OUT_OF_PROCESS is set, so the model must run out of process, but the " \
@@ -366,7 +345,7 @@ _NUMPY_PROBE = textwrap.dedent("""
 
 
 def _probe(python_args, u, name, n=200):
-    params, inputs = CASES[name]
+    _, params, inputs = C_CASES[name]
     vr = {v.name: v.valueReference for v in u.md.modelVariables}
     outs = outputs_of(u.md)
     r = subprocess.run([*python_args, "-c", _NUMPY_PROBE, str(u.dir),
@@ -382,14 +361,15 @@ def _probe(python_args, u, name, n=200):
 
 
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
-def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(chost, unz, name):
+def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(bare_c_host, unzipped,
+                                                                         name):
     """A Python host of the build's version runs the model in its own interpreter. With a
     numpy of its own (this venv) the model uses that one and nothing of the FMU's but its
     resources folder enters sys.path; without (the base interpreter with -I -S: no
     site-packages at all) it uses the FMU's embedded copy, appended at the end of sys.path.
     Same outputs, bitwise, as the C host (embedded runtime)."""
-    u = unz[name]
-    _, ref = c_run(chost, u, name, n=200)
+    u = unzipped[name]
+    _, ref = c_run(bare_c_host, u, name, n=200)
     site = str(u.dir / "resources" / "python" / "site-packages")
     own = _probe([sys.executable, "-I"], u, name)
     assert own["errors"] == [] and own["last"] != site     # nothing of the FMU's added
@@ -769,7 +749,7 @@ def test_a_worker_that_dies_or_hangs_mid_step_is_fmi2error_never_a_hang(fmus):
 
 # --- the small FMUs that use the host's Python -------------------------------------------------
 
-def test_host_python_build_keeps_the_small_fmu(tmp_path, chost):
+def test_host_python_build_keeps_the_small_fmu(tmp_path, bare_c_host):
     """``build_fmus.py --host-python`` builds today's FMU: no embedded runtime, the record of
     the build's Python (absolute paths, kind host-python), a few hundred kB; it runs in a C
     host of this machine."""
@@ -785,5 +765,5 @@ def test_host_python_build_keeps_the_small_fmu(tmp_path, chost):
     assert rec["kind"] == ["host-python"] and rec["home"] == [sys.base_prefix]
     d = Path(extract(str(fmu), unzipdir=str(tmp_path / "x")))
     u = SimpleNamespace(dir=d, md=read_model_description(str(d)))
-    res, vals = c_run(chost, u, "Wind", n=50)
+    res, vals = c_run(bare_c_host, u, "Wind", n=50)
     assert res.returncode == 0 and vals, report(res)

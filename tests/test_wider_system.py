@@ -14,6 +14,8 @@ import pytest
 
 from crane_cosim.engine import Execution, MemoryRecorder, read_csv
 
+from fmu_host import EXE
+
 TARGET, GAIN, RATE_MAX = 0.2, 0.5, 0.03          # rad, 1/s, rad/s
 
 CONTROLLER = textwrap.dedent(f'''
@@ -111,7 +113,7 @@ def test_their_ssp_runs_through_the_execution_core(their_ssp):
 
 def test_their_ssp_runs_from_the_command_line_which_records_and_plots_its_variables(
         their_ssp, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "run", "--ssp", str(their_ssp),
+    r = subprocess.run([*EXE, "run", "--ssp", str(their_ssp),
                         "--stop", "40", "--out", str(tmp_path), "--no-progress"],
                        capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -121,6 +123,6 @@ def test_their_ssp_runs_from_the_command_line_which_records_and_plots_its_variab
     assert {"pilot.cmd", "crane.slew.angle", "wind.head.speed"} <= set(d)
     _check_slewed(d["time"], d["crane.slew.angle"], d["pilot.cmd"])
     assert (tmp_path / "run.png").stat().st_size > 10_000
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "list", "variables", "--ssp",
+    r = subprocess.run([*EXE, "list", "variables", "--ssp",
                         str(their_ssp)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "pilot.cmd" in r.stdout, r.stderr
