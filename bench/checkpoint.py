@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_common import EXE
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -92,7 +94,7 @@ def main() -> None:
           f"{statistics.median(captures) * ms:.2f} ms")
     print(f"identity per run (hash of FMUs and SSD): {t_ident * ms:.1f} ms")
     print(f"read + verify + restore: {t_restore * ms:.2f} ms")
-    exe = [sys.executable, "-m", "crane_cosim.cli", "run", "paper-wind-10t", "--stop", "150",
+    exe = [*EXE, "run", "paper-wind-10t", "--stop", "150",
            "--no-plots", "--no-progress", "--set", "wind.onset.time=20"]
     walls = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -34,6 +34,8 @@ import textwrap
 import time
 from pathlib import Path
 
+from bench_common import EXE
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -66,7 +68,7 @@ def sweep(spec: Path, out: Path, ssp: Path, workers: int) -> tuple[float, float]
     """(wall, CPU of the command and its worker processes)."""
     c = _cpu()
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "crane_cosim.cli", "sweep", str(spec), "--out",
+    subprocess.run([*EXE, "sweep", str(spec), "--out",
                     str(out), "--ssp", str(ssp), "--workers", str(workers), "--no-progress"],
                    check=True, capture_output=True, timeout=3600)
     return time.perf_counter() - t, _cpu() - c

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,17 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from bench_common import EXE, free_port
+
 STATES = ("crane.slew.angle,crane.slew.rate,crane.payload.pos.x,crane.payload.pos.y,"
           "crane.payload.swing.y,bench.watchdog,bench.status,bench.command.seq")
-
-
-def free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def ours(ssp, frame, seconds, out):

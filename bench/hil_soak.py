@@ -13,12 +13,11 @@ import argparse
 import json
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from bench_common import EXE
 
 
 def rss_kb(pid):

@@ -25,7 +25,7 @@ import tempfile
 import textwrap
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench_common import ROOT, build_fmus
 
 _FMPY = textwrap.dedent("""
     import ctypes, sys, time
@@ -68,11 +68,7 @@ _FMPY = textwrap.dedent("""
 
 
 def build(out: Path, stock: bool) -> dict[str, Path]:
-    cmd = [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out), "--no-check"]
-    if stock:
-        cmd.append("--stock-binary")
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return {name: out / f"{name}.fmu" for name in ("Crane", "Wind")}
+    return build_fmus(out, *(["--stock-binary"] if stock else []))
 
 
 def fmpy_cost(fmu: Path, steps: int) -> float:

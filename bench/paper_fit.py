@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from bench_common import EXE
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -25,7 +27,7 @@ def main() -> int:
     shutil.rmtree(out, ignore_errors=True)
     load0 = os.getloadavg()
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "crane_cosim.cli", "calibrate",
+    r = subprocess.run([*EXE, "calibrate",
                         str(ROOT / "docs" / "paper-fit.toml"), "--workers", "2", "--out",
                         str(out), "--quiet"], timeout=1800)
     wall = time.perf_counter() - t0

@@ -31,7 +31,8 @@ import textwrap
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench_common import ROOT, build_fmus
+
 OOP = {"CRANE_COSIM_OUT_OF_PROCESS": "1"}
 POSTED = {**OOP, "CRANE_COSIM_WORKER_POST_SETS": "1"}
 
@@ -77,11 +78,7 @@ _FMPY = textwrap.dedent("""
 
 
 def build(out: Path, host_python: bool) -> dict[str, Path]:
-    cmd = [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out), "--no-check"]
-    if host_python:
-        cmd.append("--host-python")
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return {name: out / f"{name}.fmu" for name in ("Crane", "Wind")}
+    return build_fmus(out, *(["--host-python"] if host_python else []))
 
 
 def fmpy_run(python: str, fmu: Path, steps: int, env=None) -> tuple[float, float]:
