@@ -56,6 +56,26 @@ def crane_cosim(*args, check=True, timeout=300):
     return r
 
 
+class BenchProcess:
+    """What a test's ``crane-cosim hil`` process (``.p``, ``.out``, ``.timeout``) answers:
+    its exit, its statistics file, a kill."""
+
+    def wait(self):
+        out, err = self.p.communicate(timeout=self.timeout)
+        self.stdout, self.stderr = out, err
+        return self.p.returncode
+
+    def stats(self):
+        import json
+
+        return json.loads((Path(self.out) / "stats.json").read_text())
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(timeout=10)
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     """A port of 127.0.0.1 free now (UDP by default; ``socket.SOCK_STREAM`` for TCP)."""
     with socket.socket(socket.AF_INET, kind) as s:

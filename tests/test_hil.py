@@ -26,10 +26,10 @@ from crane_cosim.engine.observers import read_csv
 from crane_cosim.hil import bridge
 from crane_cosim.hil.stats import Histogram
 
-from fmu_host import EXE, free_port
+from fmu_host import EXE, BenchProcess, free_port
 
 
-class Bench:
+class Bench(BenchProcess):
     """A `crane-cosim hil` process; :attr:`port` once it listens."""
 
     def __init__(self, ssp, out, *args, timeout=60, listen=0):
@@ -47,18 +47,6 @@ class Bench:
         self.port = int(m.group(1))
         self.addr = ("127.0.0.1", self.port)
 
-    def wait(self):
-        out, err = self.p.communicate(timeout=self.timeout)
-        self.stdout, self.stderr = out, err
-        return self.p.returncode
-
-    def stats(self):
-        return json.loads((self.out / "stats.json").read_text())
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
 
 
 def states_of(names, bench_states):

@@ -8,7 +8,6 @@ CSV, or bounded waits that only fail when nothing ever happens).
 from __future__ import annotations
 
 import asyncio
-import json
 import re
 import signal
 import socket
@@ -26,10 +25,10 @@ from asyncua import Client, ua  # noqa: E402
 from crane_cosim.engine.observers import read_csv  # noqa: E402
 from crane_cosim.hil import opcua  # noqa: E402
 
-from fmu_host import EXE, free_port  # noqa: E402
+from fmu_host import EXE, BenchProcess, free_port  # noqa: E402
 
 
-class OpcuaBench:
+class OpcuaBench(BenchProcess):
     """A `crane-cosim hil --opcua` process; :attr:`url` once the server is up."""
 
     def __init__(self, ssp, out, *args, timeout=90):
@@ -56,18 +55,6 @@ class OpcuaBench:
                 break
         raise AssertionError(f"bench did not start: {lines!r} {err}")
 
-    def wait(self):
-        out, err = self.p.communicate(timeout=self.timeout)
-        self.stdout, self.stderr = out, err
-        return self.p.returncode
-
-    def stats(self):
-        return json.loads((self.out / "stats.json").read_text())
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
 
 
 def run_client(coro, timeout=60):

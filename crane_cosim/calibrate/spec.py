@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..app.profiles import is_profile_word
-from ..engine.files import SpecError, read_toml
+from ..engine.files import SpecError, read_spec
 from ..ensemble.spec import DRIVE_KEYS, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
@@ -164,13 +164,7 @@ def _finite(v) -> bool:
 
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec (a file, or an already-parsed dict) and check its shape."""
-    path = None
-    if isinstance(source, dict):
-        data, where = source, name or "spec"
-    else:
-        path = Path(source)
-        where = str(path)
-        data = read_toml(path)
+    data, path, where = read_spec(source, name)
 
     def err(key, msg):
         return SpecError.at(where, key, msg)

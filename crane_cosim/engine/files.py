@@ -22,7 +22,7 @@ import zipfile
 from pathlib import Path
 from typing import IO, Callable
 
-__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "SpecError"]
+__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec", "SpecError"]
 
 
 def atomic_write(path: str | Path, data: bytes | Callable[[IO[bytes]], object]) -> None:
@@ -147,3 +147,14 @@ def read_toml(path: str | Path, error: type[SpecError] = SpecError) -> dict:
         raise
     except Exception as e:  # noqa: BLE001 - tomllib.TOMLDecodeError (or tomli's)
         raise error(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+
+
+def read_spec(source: str | Path | dict, name: str | None = None,
+              error: type[SpecError] = SpecError) -> tuple[dict, Path | None, str]:
+    """``(data, path, where)`` of a spec given as a TOML file or an already-parsed dict:
+    ``path`` is None for a dict, ``where`` what its errors name (the file, else ``name`` or
+    ``"spec"``)."""
+    if isinstance(source, dict):
+        return source, None, name or "spec"
+    path = Path(source)
+    return read_toml(path, error), path, str(path)

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..app.profiles import is_profile_word
-from ..engine.files import SpecError, read_toml
+from ..engine.files import SpecError, read_spec
 
 __all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS"]
 
@@ -91,14 +91,7 @@ def _int(v) -> bool:
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec file (or an already-parsed dict) and check its shape: known keys, types,
     non-empty lists, ordered bounds. The keys' meaning is checked by :func:`validate_spec`."""
-    path = None
-    if isinstance(source, dict):
-        data = source
-        where = name or "spec"
-    else:
-        path = Path(source)
-        where = str(path)
-        data = read_toml(path)
+    data, path, where = read_spec(source, name)
 
     def err(key, msg):
         return SpecError.at(where, key, msg)
