@@ -16,7 +16,6 @@ import signal
 import socket
 import struct
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,15 +26,10 @@ from crane_cosim.engine.observers import read_csv
 from crane_cosim.hil import bridge
 from crane_cosim.hil.stats import Histogram
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from fmu_host import EXE, BenchProcess, free_port
 
 
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
-
-
-class Bench:
+class Bench(BenchProcess):
     """A `crane-cosim hil` process; :attr:`port` once it listens."""
 
     def __init__(self, ssp, out, *args, timeout=60, listen=0):
@@ -53,18 +47,6 @@ class Bench:
         self.port = int(m.group(1))
         self.addr = ("127.0.0.1", self.port)
 
-    def wait(self):
-        out, err = self.p.communicate(timeout=self.timeout)
-        self.stdout, self.stderr = out, err
-        return self.p.returncode
-
-    def stats(self):
-        return json.loads((self.out / "stats.json").read_text())
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
 
 
 def states_of(names, bench_states):
@@ -76,10 +58,11 @@ def test_wire_format_round_trip_and_drop_reasons():
     d = bridge.pack_command(7, [0.1, -0.2, 3.0])
     assert d[:4] == b"CCMD" and struct.unpack_from("<4sHHQ", d) == (b"CCMD", 1, 3, 7)
     assert bridge.unpack_command(d, 3) == (7, (0.1, -0.2, 3.0))
-    s = bridge.pack_state(12, 1_700_000_000_000_000_000, 0.12, [1.0, 2.0])
+    s = bridge.pack_state_datagram(12, 1_700_000_000_000_000_000, 0.12, [1.0, 2.0])
     assert struct.unpack_from("<4sHHQqd", s) == (b"CSTA", 1, 2, 12, 1_700_000_000_000_000_000,
                                                  0.12)
-    assert bridge.unpack_state(s, 2) == (12, 1_700_000_000_000_000_000, 0.12, (1.0, 2.0))
+    assert bridge.unpack_state_datagram(s, 2) == (12, 1_700_000_000_000_000_000, 0.12,
+                                                  (1.0, 2.0))
     bad = {"short": d[:10], "magic": b"XCMD" + d[4:], "version": d[:4] + b"\x02\x00" + d[6:],
            "count": bridge.pack_command(8, [0.0, 0.0]), "length": d[:-3],
            "nonfinite": bridge.pack_command(9, [0.0, math.nan, 0.0])}
@@ -136,14 +119,6 @@ def test_bad_usage_exit_2_one_line(ssp, tmp_path, case):
 
 
 # -- closed loop --------------------------------------------------------------------------
-def free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _controller(port, *args):
     """The controller first (it knocks until the bench answers), so the bench's first frame
     already has its command."""
@@ -203,7 +178,7 @@ STATES = ["crane.slew.rate", "crane.slew.angle", "bench.watchdog", "bench.status
 
 def _recv_state(sock, m):
     data, _ = sock.recvfrom(65536)
-    return bridge.unpack_state(data, m)
+    return bridge.unpack_state_datagram(data, m)
 
 
 def test_watchdog_and_garbage(ssp, tmp_path):

@@ -8,7 +8,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,13 +18,9 @@ from crane_cosim.engine.observers import read_csv
 from crane_cosim.faults import DropDecision
 from crane_cosim.hil import bridge
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from fmu_host import EXE
+
 H = 0.01
-
-
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
 
 
 def _start(ssp, out, *args):
@@ -84,7 +79,7 @@ def test_freeze_and_drop_states(ssp, tmp_path):
         rx.sendto(bridge.pack_command(1, [0.05, 0.0, 0.0]), addr)     # slew, once
         while True:
             try:
-                k, _w, t, st = bridge.unpack_state(rx.recvfrom(65536)[0], len(STATES))
+                k, _w, t, st = bridge.unpack_state_datagram(rx.recvfrom(65536)[0], len(STATES))
             except socket.timeout:
                 break
             frames[k] = (t, st)

@@ -8,7 +8,6 @@ CSV, or bounded waits that only fail when nothing ever happens).
 from __future__ import annotations
 
 import asyncio
-import json
 import re
 import signal
 import socket
@@ -26,29 +25,16 @@ from asyncua import Client, ua  # noqa: E402
 from crane_cosim.engine.observers import read_csv  # noqa: E402
 from crane_cosim.hil import opcua  # noqa: E402
 
-EXE = [sys.executable, "-c", "from crane_cosim.cli import entry; entry()"]
+from fmu_host import EXE, BenchProcess, free_port  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def ssp(fmus):
-    return str(fmus["SSP"])
-
-
-def free_tcp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-class OpcuaBench:
+class OpcuaBench(BenchProcess):
     """A `crane-cosim hil --opcua` process; :attr:`url` once the server is up."""
 
     def __init__(self, ssp, out, *args, timeout=90):
         self.out = Path(out)
         for _attempt in range(3):                 # (a port taken between probe and bind)
-            self.url = f"opc.tcp://127.0.0.1:{free_tcp_port()}/crane-cosim"
+            self.url = f"opc.tcp://127.0.0.1:{free_port(socket.SOCK_STREAM)}/crane-cosim"
             self.p = subprocess.Popen(
                 [*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out", str(out),
                  "--stats-json", str(self.out / "stats.json"), "--factor", "4", "--quiet",
@@ -69,18 +55,6 @@ class OpcuaBench:
                 break
         raise AssertionError(f"bench did not start: {lines!r} {err}")
 
-    def wait(self):
-        out, err = self.p.communicate(timeout=self.timeout)
-        self.stdout, self.stderr = out, err
-        return self.p.returncode
-
-    def stats(self):
-        return json.loads((self.out / "stats.json").read_text())
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
 
 
 def run_client(coro, timeout=60):

@@ -24,10 +24,10 @@ def _cmd_run(a) -> int:
 
     overrides = {}
     for item in a.set or []:
-        name, eq, value = item.partition("=")
+        name, eq, text = item.partition("=")
         if not eq or "." not in name:
             raise UsageError(f"--set {item!r}: expected component.variable=value")
-        overrides[name.strip()] = parse_value(value)
+        overrides[name.strip()] = parse_value(text)
     drives = {k: v for k, v in (("slew.rate.cmd", a.slew), ("luff.rate.cmd", a.luff),
                                 ("hoist.rate.cmd", a.hoist)) if v is not None}
     scenario = a.scenario
