@@ -90,6 +90,9 @@ def check_grid(stop: float, step: float, output_interval: float) -> tuple[int, i
     if every < 1 or abs(every * step - output_interval) > 1e-9 * output_interval:
         raise ValueError(f"output interval {output_interval:g} s must be a whole number of "
                          f"steps {step:g} s")
+    if every > n_steps:
+        raise ValueError(f"output interval {output_interval:g} s is longer than the run "
+                         f"({stop:g} s): no row but the first would be recorded")
     return n_steps, every
 
 

@@ -111,6 +111,5 @@ def faults_and_checkpoints(a):
         resume = Resume(a.resume)
     if a.checkpoint:
         from ..app.checkpoint import Checkpointer
-
         checkpoint = Checkpointer(a.checkpoint, a.checkpoint_every)
     return manipulators, extra, checkpoint, resume

@@ -12,6 +12,10 @@ def _cmd_calibrate(a) -> int:
     from ..calibrate.report import console
     from ..ensemble.pool import EvaluationFailed, Interrupted, MissingDependency
 
+    if a.scheduler:
+        from ..ensemble.pool import check_scheduler
+
+        check_scheduler(a.scheduler)      # a refused or bad address: at once
     if a.workers is not None and a.workers < 0:
         raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
     with Interrupts() as intr:

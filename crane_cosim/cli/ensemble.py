@@ -12,8 +12,14 @@ def _cmd_sweep(a) -> int:
     from ..ensemble.pool import MissingDependency, sweep
     from ..ensemble.spec import parse_spec
 
+    if a.scheduler:
+        from ..ensemble.pool import check_scheduler
+
+        check_scheduler(a.scheduler)      # a refused or bad address: at once
     spec = parse_spec(a.spec)
-    out = Path(a.out) if a.out else Path("results") / spec.name
+    from ..engine.files import writable_folder
+
+    out = writable_folder(Path(a.out) if a.out else Path("results") / spec.name, "--out")
     if a.workers is not None and a.workers < 0:
         raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
     with Interrupts() as intr:
@@ -34,6 +40,10 @@ def _cmd_envelope(a) -> int:
     from ..ensemble.envelope import run_envelope
     from ..ensemble.pool import MissingDependency
 
+    if a.scheduler:
+        from ..ensemble.pool import check_scheduler
+
+        check_scheduler(a.scheduler)
     with Interrupts() as intr:
         try:
             res = run_envelope(a, stop=lambda: intr.signal is not None)

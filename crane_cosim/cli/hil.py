@@ -4,7 +4,6 @@ server, and the reference controller that drives it."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from ._common import Interrupts, UsageError, names
 
@@ -36,8 +35,12 @@ def _cmd_hil(a) -> int:
         # with a users file the OPC UA endpoint is secure; --insecure then concerns UDP only
         opts.opcua = OpcuaConfig(a.opcua, a.opcua_rate, a.opcua_users, a.opcua_cert,
                                  a.insecure and not a.opcua_users)
-    if a.checkpoint and Path(a.checkpoint).is_dir():
-        raise UsageError(f"--checkpoint {a.checkpoint} is a folder; give a file name")
+    if not a.describe:
+        from ..engine.files import writable_file, writable_folder
+
+        writable_folder(a.out, "--out")
+        if a.checkpoint:
+            writable_file(a.checkpoint, "--checkpoint")
     if a.resume and not a.describe:
         from ..app.checkpoint import Resume
 

@@ -20,8 +20,20 @@ def _cmd_run(a) -> int:
     from ..app.run import run
     from ..app.scenarios import get_scenario
     from ..app.summary import COLUMNS, format_summary, summarize
+    from ..engine.files import check_stem, writable_file, writable_folder
     from ..engine.observers import read_csv
 
+    # everything that names a file is checked before anything loads or runs
+    if a.name is not None:
+        check_stem(a.name, "--name")
+    record = [c.strip() for c in a.record.split(",") if c.strip()] if a.record else None
+    if record is not None:
+        dup = sorted({c for c in record if record.count(c) > 1})
+        if dup:
+            raise UsageError(f"--record: {', '.join(dup)} named more than once")
+    if a.checkpoint:
+        writable_file(a.checkpoint, "--checkpoint")
+    out = writable_folder(a.out, "--out")
     overrides = {}
     for item in a.set or []:
         name, eq, text = item.partition("=")
@@ -36,8 +48,6 @@ def _cmd_run(a) -> int:
             else None
     if scenario is None and drives:
         drives = {f"crane.{k}": v for k, v in drives.items()}
-    out = Path(a.out)
-    record = [c.strip() for c in a.record.split(",") if c.strip()] if a.record else None
     manipulators, extra, checkpoint, resume = faults_and_checkpoints(a)
     with Interrupts() as intr:
         res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
@@ -132,12 +142,19 @@ def _cmd_list(a) -> int:
 
 def _cmd_plot(a) -> int:
     from ..app.plots import plot_results
+    from ..engine.files import writable_folder
     from ..engine.observers import read_csv
 
     csv = Path(a.csv)
-    if not csv.exists():
-        raise SystemExit(f"no such file: {csv}")
-    for p in plot_results(read_csv(csv), Path(a.out) if a.out else csv.parent, csv.stem):
+    if not csv.is_file():
+        raise UsageError(f"plot {csv}: no such file")
+    data = read_csv(csv)
+    if "time" not in data:
+        cols = ", ".join(list(data)[:8]) + (", ..." if len(data) > 8 else "")
+        raise UsageError(f"plot {csv}: no 'time' column (a results CSV of crane-cosim run or "
+                         f"hil has one); its columns: {cols}")
+    out = writable_folder(a.out, "--out") if a.out else csv.parent
+    for p in plot_results(data, out, csv.stem):
         print(p)
     return 0
 

@@ -184,6 +184,21 @@ class Checkpoint:
         return self.header.get("extra", {})
 
 
+#: the largest header and FMU state a checkpoint may carry (uncompressed), checked against
+#: the zip's directory before anything is inflated: a small file that inflates to
+#: gigabytes is refused at once
+MAX_HEADER_BYTES = 16 << 20
+MAX_STATE_BYTES = 256 << 20
+
+
+def _member(z: zipfile.ZipFile, name: str, limit: int, bad: str) -> bytes:
+    info = z.getinfo(name)
+    if info.file_size > limit:
+        raise CheckpointError(f"{bad} ({name} would inflate to {info.file_size} bytes; at "
+                              f"most {limit} are read)")
+    return z.read(info)
+
+
 def read_checkpoint(path: str | Path) -> Checkpoint:
     """Read and verify ``path``: :class:`CheckpointError` (one line) if it is missing,
     damaged, or not a checkpoint of this format and version."""
@@ -194,7 +209,7 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
             names = set(z.namelist())
             if _HEADER not in names:
                 raise CheckpointError(f"{path} is not a crane-cosim checkpoint (no {_HEADER})")
-            header = json.loads(z.read(_HEADER).decode("utf-8"))
+            header = json.loads(_member(z, _HEADER, MAX_HEADER_BYTES, bad).decode("utf-8"))
             if not isinstance(header, dict) or header.get("format") != FORMAT:
                 raise CheckpointError(f"{path} is not a crane-cosim checkpoint")
             if header.get("version") != VERSION:
@@ -203,7 +218,7 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
                                       f"version {VERSION}")
             slaves = {}
             for n, info in header["slaves"].items():
-                b = z.read(info["member"])
+                b = _member(z, info["member"], MAX_STATE_BYTES, bad)
                 if len(b) != info["size"] or hashlib.sha256(b).hexdigest() != info["sha256"]:
                     raise CheckpointError(f"{bad} (the state of {n} fails its checksum)")
                 slaves[n] = b

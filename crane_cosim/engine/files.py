@@ -7,6 +7,9 @@ and TOML input files.
 * :func:`rewrite_zip` -- a zip (an FMU, an SSP) rewritten with members replaced and added,
   atomically;
 * :func:`zip_bytes` -- a zip file's bytes, or a folder (an unpacked SSP) zipped in memory;
+* :func:`check_stem`, :func:`writable_folder`, :func:`writable_file` -- a result name that
+  stays inside its folder, an output folder and a file location checked before a run
+  starts, each problem one line naming the option;
 * :func:`read_toml` and :class:`SpecError` -- a TOML input file (a sweep or calibration spec,
   a fault schedule) read into a dict; every problem one line naming the file and, where
   there is one, the line (TOML syntax) or the key (:meth:`SpecError.at`).
@@ -22,7 +25,8 @@ import zipfile
 from pathlib import Path
 from typing import IO, Callable
 
-__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec", "SpecError"]
+__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec", "SpecError",
+           "check_stem", "writable_folder", "writable_file"]
 
 
 def atomic_write(path: str | Path, data: bytes | Callable[[IO[bytes]], object]) -> None:
@@ -158,3 +162,45 @@ def read_spec(source: str | Path | dict, name: str | None = None,
         return source, None, name or "spec"
     path = Path(source)
     return read_toml(path, error), path, str(path)
+
+
+def check_stem(name: str, what: str) -> str:
+    """``name`` if it is a plain file stem (letters, digits, ``-``, ``_``, ``.``; not
+    starting with ``.``): it then names a file inside its folder, never one outside it
+    (``../x``, ``/abs/x``). ValueError naming ``what`` otherwise."""
+    if (not isinstance(name, str) or not name or name.startswith(".")
+            or not all(c.isalnum() or c in "-_." for c in name)):
+        raise ValueError(f"{what} {name!r}: a result name is letters, digits, '-', '_' and "
+                         "'.' (not starting with '.'): it names files inside the output "
+                         "folder")
+    return name
+
+
+def writable_folder(path: str | Path, what: str) -> Path:
+    """``path`` as an output folder: made if missing, refused in one line naming ``what``
+    if it is a file, cannot be made or is not writable."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} {path}: not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"{what} {path}: cannot make the folder ({e.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{what} {path}: not writable")
+    return path
+
+
+def writable_file(path: str | Path, what: str) -> Path:
+    """``path`` as a file to be written later (a checkpoint): its folder exists and is
+    writable and it is not a folder; refused in one line naming ``what`` otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {path}: is a folder; give a file name")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"{what} {path}: no folder {folder}")
+    if not os.access(folder, os.W_OK | os.X_OK) or (path.exists()
+                                                     and not os.access(path, os.W_OK)):
+        raise ValueError(f"{what} {path}: not writable")
+    return path

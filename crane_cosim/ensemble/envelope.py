@@ -204,9 +204,14 @@ def plot_envelope(rows, table, png, max_offset, max_swing, slack_counts=True,
                                             percentile)
         t = np.array(masses) / 1e3
         shown = np.clip(U, 0, 2)
-        cf = ax.contourf(speeds, t, shown, levels=np.linspace(0, 2, 21), cmap="RdYlGn_r",
-                         extend="max")
-        ax.contour(speeds, t, U, levels=[1.0], colors="k", linewidths=2)
+        if len(masses) >= 2 and len(speeds) >= 2:
+            cf = ax.contourf(speeds, t, shown, levels=np.linspace(0, 2, 21), cmap="RdYlGn_r",
+                             extend="max")
+            ax.contour(speeds, t, U, levels=[1.0], colors="k", linewidths=2)
+        else:                        # one mass or one speed: no area to contour, the points
+            V, T = np.meshgrid(speeds, t)
+            cf = ax.scatter(V.ravel(), T.ravel(), c=shown.ravel(), cmap="RdYlGn_r", vmin=0,
+                            vmax=2, s=120, marker="s")
         rows_d = [r for r in table if r.get("mean_direction_deg") in
                   (None if d is None else math.degrees(d),)] if d is not None else table
         va = np.array([r[key] for r in rows_d])

@@ -37,6 +37,35 @@ __all__ = ["sweep", "SweepReport", "prepare", "MissingDependency", "Pool", "Inte
 
 #: how long to wait for a cluster's workers before giving up, s
 WORKER_TIMEOUT = 120.0
+#: seconds to reach a ``--scheduler`` (a refused connection or a bad address fails at once)
+CONNECT_TIMEOUT = 10.0
+
+
+def check_scheduler(address: str) -> None:
+    """ValueError (one line) unless ``address`` (``tcp://HOST:PORT``) takes a TCP connection
+    within :data:`CONNECT_TIMEOUT`: a refused connection, a port out of range or a host that
+    does not resolve fail at once instead of after Dask's own two-minute wait."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = u.hostname, u.port
+    except ValueError:
+        host, port = None, None
+    if u.scheme not in ("tcp", "tls") or not host or port is None or not 0 < port < 65536:
+        raise ValueError(f"--scheduler {address}: expected tcp://HOST:PORT (port 1..65535)")
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+            pass
+    except socket.gaierror:
+        raise ValueError(f"--scheduler {address}: unknown host {host!r}") from None
+    except ConnectionRefusedError:
+        raise ValueError(f"--scheduler {address}: connection refused (no Dask scheduler "
+                         "listens there)") from None
+    except OSError as e:
+        raise ValueError(f"--scheduler {address}: cannot connect within "
+                         f"{CONNECT_TIMEOUT:g} s ({e.strerror or e})") from None
 #: the table is rewritten at most this often while results arrive (and at the end), s
 TABLE_INTERVAL = 2.0
 
@@ -272,7 +301,8 @@ class Pool:
         try:
             if self.scheduler:
                 self.log(f"connecting to {self.scheduler}")
-                self.client = Client(self.scheduler, timeout=f"{int(WORKER_TIMEOUT)}s")
+                check_scheduler(self.scheduler)
+                self.client = Client(self.scheduler, timeout=f"{int(CONNECT_TIMEOUT)}s")
             else:
                 import dask
 

@@ -33,9 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..app.profiles import is_profile_word
-from ..engine.files import SpecError, read_spec
+from ..engine.files import SpecError, check_stem, read_spec
 
-__all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS"]
+__all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS",
+           "MAX_SAMPLES"]
+
+#: the most samples one spec may ask for (grid size x lhs n x seeds): a sweep of more is
+#: refused before anything is allocated; split it into several specs (their results folders
+#: can share a name prefix)
+MAX_SAMPLES = 100_000
 
 #: the parameter the [seeds] table varies
 SEED_KEY = "wind.seed"
@@ -104,6 +110,10 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     for key in ("scenario", "parameter_set", "ssp", "name"):
         if key in data and not (isinstance(data[key], str) and data[key].strip()):
             raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    try:
+        check_stem(spec.name, "name")            # results/<name>/: never outside results/
+    except ValueError as e:
+        raise err("name", str(e).removeprefix("name ")) from None
     spec.scenario = data.get("scenario")
     spec.parameter_set = data.get("parameter_set")
     spec.ssp = data.get("ssp")
@@ -139,6 +149,7 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
             if len(set(map(repr, vals))) != len(vals):
                 raise err(f'[grid] "{k}"', f"repeated value in {vals}")
         spec.grid = dict(grid)
+        _bounded(err, "[grid]", _count(spec))
     lhs = table("lhs")
     if lhs is not None:
         n, seed = lhs.get("n"), lhs.get("seed", 0)
@@ -162,6 +173,7 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
         if not bounds:
             raise err("[lhs]", "no parameter bounds: add \"component.variable\" = [low, high]")
         spec.lhs = Lhs(n, seed, bounds)
+        _bounded(err, "[lhs] n", _count(spec))
     seeds = table("seeds")
     if seeds is not None:
         extra = sorted(set(seeds) - {"count", "list"})
@@ -173,6 +185,7 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
             c = seeds["count"]
             if not (_int(c) and c >= 1):
                 raise err("[seeds] count", f"must be an integer >= 1, got {c!r}")
+            _bounded(err, "[seeds] count", _count(spec) * c)
             spec.seeds = list(range(1, c + 1))
         else:
             lst = seeds["list"]
@@ -186,6 +199,7 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
             raise err("[seeds]", f"{SEED_KEY} is also varied in [grid] or [lhs]")
     if grid is None and lhs is None and seeds is None:
         raise err("[grid]", "nothing to vary: give [grid], [lhs] or [seeds]")
+    _bounded(err, "[grid]/[lhs]/[seeds]", _count(spec) * max(len(spec.seeds or ()), 1))
     fixed = table("set") or {}
     for k, v in fixed.items():
         if not (isinstance(v, (bool, int, float)) and (not _num(v) or math.isfinite(v))):
@@ -291,3 +305,15 @@ def parameter_types(system) -> dict[str, dict[str, str]]:
         md = read_model_description(str(comp.fmu))
         out[name] = {v.name: v.type for v in md.modelVariables if v.causality == "parameter"}
     return out
+
+
+def _count(spec) -> int:
+    """Samples of the grid and the Latin hypercube so far (before seeds)."""
+    n = math.prod(len(v) for v in spec.grid.values()) if spec.grid else 1
+    return n * (spec.lhs.n if spec.lhs is not None else 1)
+
+
+def _bounded(err, key, count: int) -> None:
+    if count > MAX_SAMPLES:
+        raise err(key, f"{count:.3g} samples; at most {MAX_SAMPLES} per spec (split the "
+                       "sweep into several specs)")
