@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -284,3 +285,74 @@ def test_secure_endpoint_refuses_a_session_on_a_policy_none_channel(ssp, tmp_pat
     finally:
         bench.kill()
     assert bench.stats()["opcua"]["command_writes"] == 0
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"\x89PNG\r\n\x1a\n\xff\xfe binary", ["users", ":1:", "not a text file"]),
+    (b"op:scrypt$16384$8$1$zz$00\n", ["users", ":1:", "hexadecimal"]),
+    (b"# ok\nop:scrypt$16384$8$1$00ff$0011\n", ["users", ":2:", "shorter than 16 bytes"]),
+    (b"op:scrypt$1000$8$1$00ff$" + b"00" * 32 + b"\n", ["users", ":1:", "power of two"]),
+    (b"op:scrypt$x$8$1$00ff$" + b"00" * 32 + b"\n", ["users", ":1:", "whole numbers"]),
+])
+def test_users_file_problems_name_the_file_and_line(ssp, tmp_path, content, words):
+    """Issue 22 item 16: a binary file or a malformed record: one line naming the file and
+    the line, exit 2, before anything binds (before: a bare codec error, or a record
+    accepted at start with which nobody could ever log in)."""
+    users = tmp_path / "users"
+    users.write_bytes(content)
+    r = subprocess.run([*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--opcua",
+                        "opc.tcp://127.0.0.1:4840/x", "--opcua-users", str(users)],
+                       capture_output=True, text=True, timeout=60)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, lines
+    assert all(w in lines[0] for w in words), lines[0]
+
+
+def test_bad_status_and_out_of_range_writes_are_refused(ssp, tmp_path):
+    """Issue 22 items 12 and 5: a DataValue whose StatusCode is Bad is refused (before:
+    answered Good and applied, the node then reading Null), and so is a finite value outside
+    the command's declared range (BadOutOfRange, as a datagram would be dropped); the node
+    keeps its last good value."""
+    bench = OpcuaBench(ssp, tmp_path, "--duration", "400")
+
+    async def session():
+        async with Client(bench.url, timeout=10) as c:
+            cmd = c.get_node("ns=2;s=crane.slew.rate.cmd")
+            await cmd.write_value(ua.DataValue(ua.Variant(0.01, ua.VariantType.Double)))
+            bad = ua.DataValue(ua.Variant(0.02, ua.VariantType.Double),
+                               StatusCode=ua.StatusCode(ua.StatusCodes.BadSensorFailure))
+            with pytest.raises(ua.UaStatusCodeError) as e:
+                await cmd.write_value(bad)
+            codes = [e.value.code]
+            lo, hi = await _range(c, cmd)
+            if hi is not None:
+                with pytest.raises(ua.UaStatusCodeError) as e:
+                    await cmd.write_value(ua.DataValue(ua.Variant(1e300,
+                                                                  ua.VariantType.Double)))
+                codes.append(e.value.code)
+            dv = await cmd.read_data_value()
+            return codes, dv.Value.Value, dv.StatusCode.is_good(), hi
+
+    async def _range(c, node):
+        # the FMU's declared max, when the modelDescription carries one
+        from fmpy import read_model_description
+
+        with zipfile.ZipFile(ssp) as z:
+            import io
+            md = read_model_description(io.BytesIO(z.read("resources/Crane.fmu")))
+        v = next(v for v in md.modelVariables if v.name == "slew.rate.cmd")
+        return (v.min, v.max) if v.max is not None else (None, None)
+
+    try:
+        codes, value, good, hi = run_client(session())
+        bench.p.send_signal(signal.SIGINT)
+        bench.wait()
+    finally:
+        bench.kill()
+    assert codes[0] == ua.StatusCodes.BadWriteNotSupported
+    if hi is not None:
+        assert codes[1] == ua.StatusCodes.BadOutOfRange
+    assert value in (0.0, 0.01) and good                 # never the refused 0.02 or 1e300
+    assert bench.stats()["opcua"]["refused_writes"] == len(codes)
+    cmd = read_csv(tmp_path / "hil-paper-slew-50t.csv")["crane.slew.rate.cmd"]
+    assert set(np.unique(cmd)) <= {0.0, 0.01}

@@ -380,6 +380,8 @@ def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecord
         rate = opts.opcua.rate
         period = 1.0 / rate if rate else opts.frame / opts.factor
         server = OpcuaServer(opts.opcua, signals, period, out)
+        if source.ranges is not None:         # out of range: BadOutOfRange, as a datagram's
+            server.ranges = dict(zip(opts.commands, source.ranges))
         publisher = server.publisher = _Publisher(server, names, bench_value,
                                                   set(flags) | {"bench.time"})
         ex.add_observer(gate(publisher), publisher.columns, 1)

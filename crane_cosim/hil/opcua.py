@@ -122,6 +122,28 @@ def verify_password(password: str, record: str) -> bool:
     return hmac.compare_digest(got.hex(), h)
 
 
+def _record_problem(rec: str) -> str | None:
+    """What is wrong with a password record (None: usable): the scrypt parameters must be
+    ones ``hashlib.scrypt`` takes, salt and hash hexadecimal, the hash 16 bytes or more."""
+    parts = rec.split("$")
+    if len(parts) != 6 or parts[0] != "scrypt":
+        return "expected scrypt$N$r$p$salt$hash after the name"
+    _, n, r, p, salt, h = parts
+    if not all(x.isdigit() for x in (n, r, p)):
+        return "N, r and p must be whole numbers"
+    n_, r_, p_ = int(n), int(r), int(p)
+    if n_ < 2 or n_ & (n_ - 1) or not 1 <= r_ <= 64 or not 1 <= p_ <= 64 \
+            or 128 * n_ * r_ > 1 << 30:
+        return f"scrypt N={n} r={r} p={p} is not usable (N a power of two, r, p 1..64)"
+    try:
+        salt_b, h_b = bytes.fromhex(salt), bytes.fromhex(h)
+    except ValueError:
+        return "salt and hash must be hexadecimal"
+    if not salt_b or len(h_b) < 16:
+        return "empty salt or a hash shorter than 16 bytes"
+    return None
+
+
 def read_users(path: str | Path) -> dict[str, str]:
     """``{name: record}`` of a users file (ValueError, one line, if unusable)."""
     path = Path(path)
@@ -129,15 +151,23 @@ def read_users(path: str | Path) -> dict[str, str]:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ValueError(f"--opcua-users {path}: cannot read ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        line = path.read_bytes()[:e.start].count(b"\n") + 1
+        raise ValueError(f"--opcua-users {path}:{line}: not a text file (byte {e.start} is "
+                         "not UTF-8)") from None
     users = {}
     for i, line in enumerate(text.splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         name, sep, rec = line.partition(":")
-        if not sep or not name or not rec.startswith("scrypt$") or rec.count("$") != 5:
-            raise ValueError(f"--opcua-users {path}:{i}: expected name:scrypt$N$r$p$salt$hash "
-                             "(python -m crane_cosim.hil.opcua adduser FILE NAME)")
+        problem = _record_problem(rec) if sep and name else "expected name:scrypt$..."
+        if problem:
+            raise ValueError(f"--opcua-users {path}:{i}: {problem}; a line is "
+                             "name:scrypt$N$r$p$salt$hash (python -m crane_cosim.hil.opcua "
+                             "adduser FILE NAME)")
+        if name in users:
+            raise ValueError(f"--opcua-users {path}:{i}: user {name!r} named twice")
         users[name] = rec
     if not users:
         raise ValueError(f"--opcua-users {path}: no users")
@@ -280,6 +310,8 @@ class OpcuaServer:
         self._stop: asyncio.Event | None = None
         self.endpoint = cfg.url
         self.fingerprint = None
+        #: ``{command name: (min, max)}``: a write outside is answered BadOutOfRange
+        self.ranges: dict[str, tuple[float, float]] = {}
 
     # -- the real-time side -------------------------------------------------------------
     def publish(self, values: tuple) -> None:
@@ -396,6 +428,7 @@ class OpcuaServer:
         svc = server.iserver.attribute_service
         orig = svc.write
         readonly, command_of, idx = self._readonly, self._command_of, self.ns
+        ranges = self.ranges
 
         async def write(params, user=None, **kw):
             items = list(params.NodesToWrite)
@@ -413,10 +446,16 @@ class OpcuaServer:
                     res[i] = ua.StatusCode(ua.StatusCodes.BadNotWritable)
                     continue
                 var = wv.Value.Value if wv.Value is not None else None
-                if var is None or var.VariantType != ua.VariantType.Double \
+                status = wv.Value.StatusCode if wv.Value is not None else None
+                lo, hi = ranges.get(command_of[nid], (-math.inf, math.inf))
+                if status is not None and not ua.StatusCode(status.value).is_good():
+                    # a value its writer marks Bad (or Uncertain) is no command: refused,
+                    # the node keeps its good value (writing a status is optional, Part 4)
+                    res[i] = ua.StatusCode(ua.StatusCodes.BadWriteNotSupported)
+                elif var is None or var.VariantType != ua.VariantType.Double \
                         or not isinstance(var.Value, float):
                     res[i] = ua.StatusCode(ua.StatusCodes.BadTypeMismatch)
-                elif not math.isfinite(var.Value):
+                elif not (math.isfinite(var.Value) and lo <= var.Value <= hi):
                     res[i] = ua.StatusCode(ua.StatusCodes.BadOutOfRange)
                 else:
                     rest.append(i)
