@@ -222,3 +222,39 @@ def test_damaged_or_foreign_checkpoints_are_refused_and_nothing_is_overwritten(f
     r = crane_cosim("run", *common, "--stop", 20, "--resume", tmp_path / "none", check=False)
     assert r.returncode == 2 and "no checkpoint" in r.stderr
     assert ck.read_bytes() == good
+
+
+@pytest.mark.parametrize("tries", range(3))
+def test_a_second_sigterm_during_the_graceful_stop_is_counted_not_acted_on(fmus, tmp_path,
+                                                                          tries):
+    """Issue 22 item 8: SIGTERM twice 10 ms apart: exit 143 (the first signal's), the final
+    checkpoint written and readable, the CSV whole (before: 130 in some tries, the checkpoint
+    missing in 4 of 9, once ``'ZipFile' object has no attribute '_writing'``)."""
+    from crane_cosim.engine.checkpoint import read_checkpoint
+    from crane_cosim.engine.observers import read_csv
+
+    ck = tmp_path / "ck.zip"
+    args = ["run", "paper-wind-10t", "--ssp", fmus["SSP"], "--no-plots", "--no-progress",
+            "--name", "r", "--stop", 600, "--out", tmp_path, "--checkpoint", ck,
+            "--checkpoint-every", 5]
+    p = subprocess.Popen(EXE + [str(a) for a in args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not ck.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        p.send_signal(signal.SIGTERM)
+        time.sleep(0.01)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    if p.returncode == 0:
+        pytest.skip("the run ended before it could be interrupted (a very fast machine)")
+    assert p.returncode == 143, err
+    t = read_checkpoint(ck).time
+    assert f"checkpoint: {ck} (t = {t:g} s" in out, out
+    rows = read_csv(tmp_path / "r.csv")["time"]
+    assert rows[-1] <= t + 1e-9 and len(rows) >= 2

@@ -31,10 +31,12 @@ def parse_value(text: str):
 class Interrupts:
     """SIGINT and SIGTERM set a flag instead of raising inside whatever code runs (the FMUs'
     included); a step hook ends the run at the next step, so every row so far is kept, every
-    FMU freed, every temporary folder removed. Exit 130 (Ctrl-C) or 143 (SIGTERM)."""
+    FMU freed, every temporary folder removed. Exit 130 (Ctrl-C) or 143 (SIGTERM), by the
+    first signal; later ones during the stop are only counted."""
 
     def __init__(self):
         self.signal = None
+        self.repeated = 0                          # signals after the first
 
     def __enter__(self):
         import signal
@@ -48,8 +50,11 @@ class Interrupts:
         return self
 
     def _handle(self, signum, frame):
-        if self.signal is not None:               # a second Ctrl-C: give up at once
-            raise KeyboardInterrupt
+        # once a stop has begun, further signals are counted, never acted on: the
+        # checkpoint, the CSV and the statistics are written whole (SIGKILL still ends it)
+        if self.signal is not None:
+            self.repeated += 1
+            return
         self.signal = signum
 
     def hook(self, execution) -> bool:
