@@ -41,7 +41,7 @@ def main() -> int:
     intro = (f"`crane-cosim calibrate docs/paper-fit.toml --workers 2` ({res['runs']} runs of "
              f"the SSP, {wall:.0f} s for the whole command on the 2-core development machine, "
              f"load average {load}; `python bench/paper_fit.py` reproduces it). What the fit "
-             "frees and why: the spec's header and the README section Calibration.")
+             "frees and why: the spec's header and the docs page [Calibration](calibration.md).")
     md = md.replace("# Calibration paper-fit", "# Calibration to the paper's four peak swings "
                     "(paper-fit)\n\n" + intro, 1)
     md = md.replace("](report.png)", "](paper-fit.png)")

@@ -5,6 +5,7 @@ import importlib.util
 import os
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -94,3 +95,74 @@ def test_no_file_refers_to_a_document_outside_the_repository():
 
 def test_the_readme_points_at_the_model():
     assert "docs/model.md" in (ROOT / "README.md").read_text()
+
+
+# -- the front page and the docs site ---------------------------------------------------------
+
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+_SETUP = re.compile(r"^ {4}(pip install .*?)\s+# (the main job|the tests)$", re.M)
+
+
+def _setup_commands(text: str) -> dict[str, str]:
+    return {why: cmd.strip() for cmd, why in _SETUP.findall(text)}
+
+
+def test_the_readme_is_a_front_page():
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 200, f"README.md has {len(lines)} lines: move the manual to docs/"
+
+
+def test_the_readme_set_up_commands_are_those_of_getting_started_and_ci():
+    readme = _setup_commands(README.read_text())
+    assert readme == {"the main job": "pip install -e . && crane-cosim run",
+                      "the tests": "pip install -e '.[test]' && python -m pytest -q"}, readme
+    assert _setup_commands((DOCS / "getting-started.md").read_text()) == readme
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert "pip install -e '.[test]'" in ci and re.search(r"^python -m pytest -q$", ci, re.M)
+    assert re.search(r"^mkdocs build --strict", ci, re.M), "CI builds the docs site"
+
+
+def test_the_readme_links_resolve_and_its_parts_exist():
+    text = README.read_text()
+    links = [m for m in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+             if not m.startswith(("http://", "https://"))]
+    assert len(links) >= 15
+    missing = [m for m in links if not (ROOT / m).exists()]
+    assert not missing, missing
+    parts = re.findall(r"^\| `([^`]+)` \|", text, re.M)
+    for p in ("crane_cosim/engine/", "crane_cosim/app/", "crane_cosim/cli/",
+              "crane_cosim/faults/", "crane_cosim/ensemble/", "crane_cosim/hil/",
+              "crane_cosim/calibrate/", "crane_cosim/build/", "ssp/", "crane_fmu/",
+              "wind_fmu/", "crane_drives/", "crane_cosim_fmi/", "bench/", "tests/", "docs/",
+              "examples/"):
+        assert p in parts, p
+    assert not [p for p in parts if not (ROOT / p).exists()]
+    assert (ROOT / "ssp" / "calibrated").is_dir() and "ssp/calibrated/" in text
+
+
+def test_every_docs_page_is_in_the_nav_and_every_nav_entry_exists():
+    yml = (ROOT / "mkdocs.yml").read_text()
+    nav = set(re.findall(r"^\s+- (?:[^:\n]+: )?([\w/.-]+\.md)$", yml, re.M))
+    pages = {str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md")}
+    assert pages == nav, (pages - nav, nav - pages)
+
+
+def test_the_examples_are_linked_from_the_docs():
+    page = (DOCS / "examples.md").read_text()
+    for script in sorted((ROOT / "examples").glob("*.py")):
+        assert f'--8<-- "examples/{script.name}"' in page, script.name
+
+
+def test_the_docs_site_builds_strictly(tmp_path):
+    """``mkdocs build --strict``: a broken link, anchor, snippet or API reference fails."""
+    pytest.importorskip("mkdocs")
+    pytest.importorskip("material")
+    pytest.importorskip("mkdocstrings")
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
+    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
+                        str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "WARNING" not in r.stderr, r.stderr
+    assert (tmp_path / "site" / "api" / "engine" / "index.html").is_file()

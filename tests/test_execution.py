@@ -212,14 +212,15 @@ def test_misuse_is_refused_with_a_message():
     ex.close()
 
 
-def test_the_readme_scripting_example_runs(fmus):
+def test_the_docs_scripting_example_runs(fmus):
+    """The example of docs/master.md, section Scripting the execution core, runs as shown."""
     import re
     import subprocess
     import sys
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = re.search(r"### Scripting the execution core.*?```python\n(.*?)```", readme,
+    page = (Path(__file__).resolve().parents[1] / "docs" / "master.md").read_text()
+    block = re.search(r"## Scripting the execution core.*?```python\n(.*?)```", page,
                       re.S).group(1)
     assert len(block.strip().splitlines()) <= 14
     code = block.replace("default_ssp()", repr(str(fmus["SSP"]))) + \

@@ -84,24 +84,30 @@ def test_simulator_refusals_leave_the_state_alone():
         bad.initialize()
 
 
-def test_readme_variable_tables_match_the_fmus():
+def test_docs_variable_tables_match_the_fmus():
+    """docs/fmus.md holds exactly what ``python docs/variable_tables.py`` prints."""
     from pathlib import Path
 
     from crane_cosim_fmi.table import markdown_table
     from crane_fmu.interface import VARIABLES as crane
     from wind_fmu.interface import VARIABLES as wind
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert markdown_table(crane) in readme, "run python docs/variable_tables.py"
-    assert markdown_table(wind) in readme, "run python docs/variable_tables.py"
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "fmus.md").read_text()
+    assert markdown_table(crane) in page, "run python docs/variable_tables.py"
+    assert markdown_table(wind) in page, "run python docs/variable_tables.py"
+    run = "import runpy; runpy.run_path('docs/variable_tables.py', run_name='__main__')"
+    printed = subprocess.run([sys.executable, "-c", run], cwd=root, capture_output=True,
+                             text=True, timeout=60, check=True).stdout
+    assert printed.strip() in page, "run python docs/variable_tables.py"
 
 
 def test_the_master_imports_no_physics_package():
     """A process that imports crane_fmu makes every Crane.fmu it loads run that copy (one
     package name per process), so no module of the master (engine, application with its
     summary, build) imports a package the FMUs bundle."""
-    code = ("import sys, pkgutil, importlib, cosim\n"
-            "for m in pkgutil.walk_packages(cosim.__path__, 'cosim.'):\n"
+    code = ("import sys, pkgutil, importlib, crane_cosim\n"
+            "for m in pkgutil.walk_packages(crane_cosim.__path__, 'crane_cosim.'):\n"
             "    if not m.name.endswith('__main__'): importlib.import_module(m.name)\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('crane_fmu', "
             "'wind_fmu', 'crane_cosim_fmi'))\nprint(bad)\nassert not bad, bad")
