@@ -56,8 +56,8 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     def give_up(why: str) -> None:
         print(f"WARNING: native FMI layer not built ({why}); the FMUs keep pythonfmu's stock "
               "linux64 binary: C hosts then need LD_PRELOAD/PYTHONHOME/PYTHONPATH, Python "
-              "exceptions become fmi2Fatal and a C host may crash at exit (README: Native "
-              "FMI layer)", file=sys.stderr)
+              "exceptions become fmi2Fatal and a C host may crash at exit (docs/fmus.md: "
+              "Native FMI layer)", file=sys.stderr)
         return None
 
     spec = cc or os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")

@@ -38,7 +38,7 @@ def _cmd_calibrate(a) -> int:
 def add_parsers(sub) -> None:
     ca = sub.add_parser("calibrate", help="fit free parameters to measured or reference "
                         "responses (a TOML spec)")
-    ca.add_argument("spec", help="the calibration spec (TOML; see the README)")
+    ca.add_argument("spec", help="the calibration spec (TOML; see docs/calibration.md)")
     ca.add_argument("--workers", type=int,
                     help="evaluations in parallel on an embedded cluster of N worker "
                          "processes (default: one per core; 0: serially in this process)")

@@ -78,7 +78,7 @@ def _envelope_arguments(p) -> None:
 
 def add_parsers(sub) -> None:
     sw = sub.add_parser("sweep", help="run a parameter sweep (a TOML spec) on Dask")
-    sw.add_argument("spec", help="the sweep spec (TOML; see the README)")
+    sw.add_argument("spec", help="the sweep spec (TOML; see docs/ensembles.md)")
     sw.add_argument("--workers", type=int,
                     help="embedded cluster size (default: one worker per core; 0: serially "
                          "in this process, without Dask)")

@@ -164,7 +164,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--ssp", help="SSP package (default: the project's, built into the user "
                                  "cache on first use; `crane-cosim cache` prints where)")
     r.add_argument("--faults", metavar="FILE",
-                   help="fault schedule (TOML [[fault]] entries; README 'Fault injection')")
+                   help="fault schedule (TOML [[fault]] entries; docs/faults.md)")
     r.add_argument("--fault-columns", action="store_true",
                    help="record fault.<name> columns: 1 while a fault is active, else 0")
     r.add_argument("--checkpoint", metavar="FILE",
