@@ -21,9 +21,9 @@ def _run(script: str, arg: Path, tmp_path: Path, timeout: float) -> str:
     return r.stdout
 
 
-def _children_left(before: set[int]) -> set[int]:
-    """Processes whose command line names an example's bench (``crane_cosim.cli hil``) that
-    were not there before."""
+def _benches(ssp: Path) -> set[int]:
+    """Processes running a bench (``crane_cosim.cli hil``) on this session's SSP: only the
+    examples' own, whatever else runs on the machine."""
     found = set()
     for p in Path("/proc").iterdir():
         if p.name.isdigit():
@@ -31,9 +31,9 @@ def _children_left(before: set[int]) -> set[int]:
                 cmd = (p / "cmdline").read_bytes().split(b"\0")
             except OSError:
                 continue
-            if b"crane_cosim.cli" in cmd and b"hil" in cmd:
+            if b"crane_cosim.cli" in cmd and b"hil" in cmd and str(ssp).encode() in cmd:
                 found.add(int(p.name))
-    return found - before
+    return found
 
 
 def test_every_example_has_a_test():
@@ -56,10 +56,10 @@ def test_execution_core(fmus, tmp_path):
 def test_hil_peers(fmus, tmp_path, script):
     if script == "opcua_client.py":
         pytest.importorskip("asyncua")
-    before = _children_left(set())
+    assert not _benches(fmus["SSP"])
     out = _run(script, fmus["SSP"], tmp_path, 400)
     assert "bench exit" in out
-    assert not _children_left(before), "a bench was left running"
+    assert not _benches(fmus["SSP"]), "a bench was left running"
 
 
 def test_sweep(fmus, tmp_path):

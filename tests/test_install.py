@@ -53,7 +53,7 @@ def test_the_wheel_carries_the_build_inputs(installed):
                    "crane_cosim_fmi/slave.py", "crane_drives/__init__.py",
                    "crane_cosim/cli/__init__.py", "crane_cosim/engine/execution.py"):
         assert member in names, member
-    assert not [n for n in names if n.startswith(("tests/", "bench/"))]
+    assert not [n for n in names if n.startswith(("tests/", "bench/", "examples/", "docs/"))]
 
 
 def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, tmp_path):
