@@ -15,7 +15,7 @@ The bench runs 20 s of simulated time at ``--factor 5`` (10 ms frames, 4 s of wa
 once it runs; ``--max-overruns 0``, so a busy machine makes it late, never stops it),
 listening on 127.0.0.1 only, and sends its states to the sender of the last valid command
 (``--send auto``); its watchdog holds the drives when no command came for
-``--command-timeout`` (1 s of simulated time here). The peer commands 0.02 rad/s of slew
+``--command-timeout`` (5 s of simulated time here). The peer commands 0.02 rad/s of slew
 every few milliseconds, reads every state, checks that the slew rate follows, and leaves no
 process behind.
 """
@@ -56,7 +56,7 @@ out = tempfile.mkdtemp(prefix="hil-peer-")
 bench = subprocess.Popen(CLI + ["hil", "paper-slew-50t", "--ssp", str(ssp),
                                 "--listen", f"127.0.0.1:{port}", "--send", "auto",
                                 "--duration", "20", "--factor", "5", "--max-overruns", "0",
-                                "--command-timeout", "1", "--quiet", "--no-plots",
+                                "--command-timeout", "5", "--quiet", "--no-plots",
                                 "--out", out], stdout=subprocess.DEVNULL,
                          stderr=open(Path(out) / "bench.err", "w"))
 seq, rows, deadline = 0, [], time.monotonic() + 120
@@ -66,8 +66,9 @@ try:
         values = [0.02 if c == "crane.slew.rate.cmd" else 0.0 for c in commands]
         peer.sendto(CMD.pack(b"CCMD", 1, len(values), seq)
                     + struct.pack(f"<{len(values)}d", *values), ("127.0.0.1", port))
+        until = time.monotonic() + 0.005               # read states for 5 ms, then command
         try:
-            while True:                                # every state that has arrived
+            while time.monotonic() < until:
                 data = peer.recv(65536)
                 magic, version, m, k, wall_ns, t = STATE.unpack_from(data)
                 assert (magic, version, m) == (b"CSTA", 1, len(states))

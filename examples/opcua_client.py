@@ -4,10 +4,11 @@
     # needs the hil extra: pip install 'crane-cosim[hil]'
 
 Starts ``crane-cosim hil --opcua opc.tcp://127.0.0.1:<port>/crane-cosim`` (loopback:
-anonymous, no security) at ``--factor 2``, then: looks up the namespace ``urn:crane-cosim``
-(index 2), reads ``bench.time`` and the payload swing with its ``EngineeringUnits``, writes
-the slew command ``ns=2;s=crane.slew.rate.cmd`` and reads the slew rate follow it, and
-checks that a state node refuses a write (``BadNotWritable``). Ends the bench with Ctrl-C
+anonymous, no security) at ``--factor 2`` (watchdog: ``--command-timeout 5`` s), then:
+looks up the namespace ``urn:crane-cosim`` (index 2), reads ``bench.time`` and the payload
+swing with its ``EngineeringUnits``, writes the slew command ``ns=2;s=crane.slew.rate.cmd``
+and reads the slew rate follow it, and checks that a state node refuses a write
+(``BadNotWritable``). Ends the bench with Ctrl-C
 (SIGINT: exit 130, its CSV complete); every wait is bounded, no process is left behind.
 """
 
@@ -79,6 +80,7 @@ out = tempfile.mkdtemp(prefix="opcua-client-")
 bench = subprocess.Popen(CLI + ["hil", "paper-slew-50t", "--ssp", str(ssp), "--opcua", url,
                                 "--listen", f"127.0.0.1:{free_port(socket.SOCK_DGRAM)}",
                                 "--factor", "2", "--duration", "600", "--max-overruns", "0",
+                                "--command-timeout", "5",
                                 "--quiet", "--no-plots", "--out", out],
                          stdout=subprocess.DEVNULL, stderr=open(Path(out) / "bench.err", "w"))
 try:
