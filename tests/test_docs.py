@@ -166,3 +166,11 @@ def test_the_docs_site_builds_strictly(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "WARNING" not in r.stderr, r.stderr
     assert (tmp_path / "site" / "api" / "engine" / "index.html").is_file()
+
+
+def test_the_readme_script_is_the_documented_one():
+    """The README's short script is the one docs/master.md documents (same lines)."""
+    block = re.search(r"## A short script\n\n```python\n(.*?)```", README.read_text(),
+                      re.S).group(1)
+    assert "from crane_cosim import run" in block
+    assert f"```python\n{block}```" in (DOCS / "master.md").read_text()
