@@ -1,4 +1,5 @@
-"""The build: ``Crane.fmu``, ``Wind.fmu`` and ``CraneWind.ssp`` from the installed packages.
+"""The build: ``Crane.fmu``, ``Wind.fmu``, ``CraneWind.ssp``, and ``CraneWind.fmu`` with
+``CraneWindOne.ssp`` (docs/cranewind.md), from the installed packages.
 
 ``python build_fmus.py [--out DIR]``, ``crane-cosim build`` and ``python -m crane_cosim.build`` are
 the same job. One module per step:
@@ -43,7 +44,7 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
     from .fmus import build_fmu, check_fmu
     from .native import compile_native
     from .sources import FMUS
-    from .ssp import check_ssp, pack_ssp
+    from .ssp import SSP_FMUS, check_ssp, pack_ssp
 
     say = (lambda *a: None) if quiet else print
     names = list(FMUS) if names is None else list(names)
@@ -86,12 +87,20 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
                 check_fmu(path)
             say(f"{path} built{' and checked' if check else ''} "
                 f"in {time.perf_counter() - t0:.1f} s")
-    if set(built) == set(FMUS):
+    if set(SSP_FMUS) <= set(built):
         t0 = time.perf_counter()
         built["SSP"] = ssp = pack_ssp(out, built)
         if check:
             check_ssp(ssp)
         say(f"{ssp} packed{' and checked' if check else ''} in {time.perf_counter() - t0:.1f} s")
+    if "CraneWind" in built:                # the one-component system (docs/cranewind.md)
+        from .ssp_one import pack_one_ssp
+
+        t0 = time.perf_counter()
+        built["SSP1"] = one = pack_one_ssp(out, built["CraneWind"])
+        if check:
+            check_ssp(one)
+        say(f"{one} packed{' and checked' if check else ''} in {time.perf_counter() - t0:.1f} s")
     return built
 
 

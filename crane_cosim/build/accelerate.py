@@ -28,6 +28,7 @@ __all__ = ["COMPILED_MODULES", "compile_modules"]
 COMPILED_MODULES = {
     "Crane": ["crane_fmu/model.py", "crane_fmu/integrate.py", "crane_fmu/simulator.py"],
 }
+COMPILED_MODULES["CraneWind"] = COMPILED_MODULES["Crane"]     # the same crane, compiled alike
 
 
 def compile_modules(stage: Path, modules: list[str]) -> tuple[list[Path], str | None]:

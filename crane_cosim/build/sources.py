@@ -42,6 +42,10 @@ FMUS = {
               "crane_fmu.interface"),
     "Wind": ("wind_fmu", "wind_slave.py", ["wind_fmu", "crane_cosim_fmi"],
              "wind_fmu.interface"),
+    # the crane and the wind coupled in one FMU (docs/cranewind.md)
+    "CraneWind": ("cranewind_fmu", "cranewind_slave.py",
+                  ["cranewind_fmu", "crane_fmu", "wind_fmu", "crane_drives", "crane_cosim_fmi"],
+                  "cranewind_fmu.interface"),
 }
 
 

@@ -15,6 +15,8 @@ from .sources import SSP_SOURCE, ssp_parameter_files
 __all__ = ["pack_ssp", "check_ssp", "SSP_NAME"]
 
 SSP_NAME = "CraneWind.ssp"
+#: the FMUs CraneWind.ssp carries (CraneWind.fmu goes into CraneWindOne.ssp, :mod:`.ssp_one`)
+SSP_FMUS = ("Crane", "Wind")
 
 
 def pack_ssp(out: Path, fmus: dict[str, Path]) -> Path:
@@ -26,7 +28,8 @@ def pack_ssp(out: Path, fmus: dict[str, Path]) -> Path:
         for ssv in ssp_parameter_files():
             z.write(ssv, f"resources/{ssv.name}")
         for name, path in fmus.items():
-            z.write(path, f"resources/{name}.fmu")
+            if name in SSP_FMUS:
+                z.write(path, f"resources/{name}.fmu")
     tmp.replace(target)
     return target
 
@@ -37,7 +40,7 @@ _LIBCOSIM = textwrap.dedent("""
     log_output_level(CosimLogLevel.ERROR)
     from libcosimpy.CosimExecution import CosimExecution
     ex = CosimExecution.from_ssp_file(sys.argv[1])
-    assert ex.num_slaves() == 2, ex.num_slaves()
+    assert ex.num_slaves() == int(sys.argv[2]), ex.num_slaves()
     assert ex.step(2), "libcosim could not step the system"
     print("libcosim ok")
 """)
@@ -72,7 +75,8 @@ def check_ssp(path: Path) -> None:
     except ImportError:
         print("libcosimpy not installed: skipped the libcosim load check")
         return
-    r = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(path)], capture_output=True,
+    r = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(path), str(len(system.components))],
+                       capture_output=True,
                        text=True, timeout=120)
     if r.returncode != 0 or "libcosim ok" not in r.stdout:
         raise RuntimeError(f"libcosim could not run {path.name}:\n{r.stdout}\n{r.stderr}")
