@@ -28,6 +28,7 @@ from ..engine.manipulators import InputProfiles
 from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
 from ..engine.slaves import SlaveError
 from ..engine.system import load_system
+from .names import Relabel, system_name
 from .profiles import parse_profile
 from .scenarios import Scenario, get_scenario
 
@@ -154,6 +155,9 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     over = dict(overrides or {})
     if seed is not None:
         over["wind.seed"] = seed
+    # the scenario's names in this system (app/names.py: a one-component system such as
+    # CraneWindOne.ssp takes "crane.x" as its component's variable "crane.x")
+    over = {system_name(k, system.components): v for k, v in over.items()}
     error = None
     t_wall = time.perf_counter()
     try:
@@ -166,14 +170,19 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     csv_rec = None
     try:
         driven = sc.driven if sc else None
+        known = ex.variables()
         profiles = {}
         for key, prof in {**(sc.drives if sc else {}), **(drives or {})}.items():
-            comp, var = (split_name(key) if "." in key and key.split(".")[0] in ex.slaves
-                         else (driven, key))
-            if comp is None:
+            full = system_name(key, ex.slaves)
+            if "." in key and key.split(".")[0] in ex.slaves:
+                comp, var = split_name(key)
+            elif full != key and full in known:
+                comp, var = split_name(full)
+            elif driven is None:
                 raise ValueError(f"drive {key!r}: name the component ('component.input')")
+            else:
+                comp, var = split_name(system_name(f"{driven}.{key}", ex.slaves))
             profiles[(comp, var)] = parse_profile(prof) if isinstance(prof, str) else prof
-        known = ex.variables()
         for comp, var in profiles:
             if known.get(f"{comp}.{var}", ("",))[0] != "input":
                 raise KeyError(f"drive {comp}.{var} is not an input of {comp}")
@@ -185,7 +194,10 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         cols = list(record) if record is not None else (
             list(sc.record) if sc else _default_record(ex))
         cols = [c if isinstance(c, str) else f"{c[0]}.{c[1]}" for c in cols]
-        for c in cols:
+        names = {c: system_name(c, ex.slaves) for c in cols}
+        labels = {n: c for c, n in names.items() if n != c}
+        relabel = (lambda o: Relabel(o, labels)) if labels else (lambda o: o)
+        for c in map(names.get, cols):
             comp, var = split_name(c)
             if c not in known:
                 raise KeyError(f"cannot record {c}: {comp} has no variable {var!r}"
@@ -196,11 +208,12 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         extra = list(extra_columns)
         mem_extra = [c for c in extra if keep == "all" or c[0] in (keep or [])]
         gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
-        ex.add_observer(gate(ExtraColumns(mem, mem_extra) if mem_extra else mem), kept, every)
+        ex.add_observer(relabel(gate(ExtraColumns(mem, mem_extra) if mem_extra else mem)),
+                        [names[c] for c in kept], every)
         if out_dir is not None:
             csv_rec = CsvRecorder(Path(out_dir) / f"{label}.csv")
-            ex.add_observer(gate(ExtraColumns(csv_rec, extra) if extra else csv_rec, csv_rec),
-                            cols, every)
+            ex.add_observer(relabel(gate(ExtraColumns(csv_rec, extra) if extra else csv_rec,
+                                         csv_rec)), [names[c] for c in cols], every)
         for obs, ocols, oevery in observers:
             ex.add_observer(gate(obs), ocols, oevery)
         for hook in hooks:
@@ -220,7 +233,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
 
             show = sys.stderr.isatty()
         ex.add_observer(Progress(ex.start_time, ex.start_time + stop, label, show),
-                        cols[:1], max(every, round(1.0 / step)))
+                        [names[c] for c in cols[:1]], max(every, round(1.0 / step)))
         try:
             ex.initialize()
             if resume is not None:

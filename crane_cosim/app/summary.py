@@ -72,16 +72,22 @@ def static_wind_response(ssp, parameters: dict) -> tuple[float, float]:
     initialised (the crane starts in static equilibrium under the wind inputs of its
     initialisation, the heights and the wind iterated to agree) once with the mean wind on
     from the start and no turbulence, once without wind."""
-    from ..engine.execution import Execution
+    from ..engine.execution import Execution, split_name
+    from .names import system_name
 
     def start(wind: dict) -> tuple[float, float]:
-        params = {c: {**v, **(wind if c == "wind" else {})} for c, v in parameters.items()}
+        params = {c: dict(v) for c, v in parameters.items()}
+        for k, v in wind.items():           # the wind's names in this system (app/names.py)
+            comp, var = split_name(system_name(f"wind.{k}", params))
+            params.setdefault(comp, {})[var] = v
+        cols = [system_name(c, params) for c in ("crane.boom.head.deflection.z",
+                                                 "crane.payload.offset")]
         with Execution.from_ssp(ssp, parameters=params) as ex:
             rec = MemoryRecorder()
-            ex.add_observer(rec, ["crane.boom.head.deflection.z", "crane.payload.offset"])
+            ex.add_observer(rec, cols)
             ex.initialize()
             d = rec.arrays()
-        return float(d["crane.boom.head.deflection.z"][0]), float(d["crane.payload.offset"][0])
+        return float(d[cols[0]][0]), float(d[cols[1]][0])
 
     t0 = 0.0
     uz_w, off_w = start({"onset.time": t0, "onset.ramp": 0.0, "turbulence.intensity": 0.0})

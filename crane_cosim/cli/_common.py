@@ -7,11 +7,11 @@ from pathlib import Path
 
 from ..app.errors import UsageError
 
-__all__ = ["UsageError", "value", "Interrupts", "names", "holds_scenario",
+__all__ = ["UsageError", "parse_value", "Interrupts", "names", "holds_scenario",
            "faults_and_checkpoints"]
 
 
-def value(text: str):
+def parse_value(text: str):
     """An override's value as written: an integer literal stays an int (the FMU refuses it
     for a Real if it must), a number a float, true/false a bool."""
     t = text.strip()
@@ -75,15 +75,20 @@ def holds_scenario(ssp: str, name: str) -> bool:
     """Whether the SSP ``ssp`` can run the scenario ``name`` (it has the scenario's parameter
     set and driven component, whose driven inputs are open): the project's own SSP, wherever
     it was copied."""
+    from ..app.names import system_name
     from ..app.scenarios import get_scenario
+    from ..engine.execution import split_name
     from ..engine.system import load_system
 
     sc = get_scenario(name)
     system = load_system(Path(ssp))
     try:
         connected = {(c.target, c.input) for c in system.connections}
-        return (sc.parameter_set in system.parameter_sets and sc.driven in system.components
-                and not any((sc.driven, k) in connected for k in sc.drives))
+        driven = [split_name(system_name(f"{sc.driven}.{k}", system.components))
+                  for k in sc.drives]
+        return (sc.parameter_set in system.parameter_sets
+                and all(c in system.components and (c, k) not in connected
+                        for c, k in driven))
     finally:
         system.close()
 
