@@ -26,12 +26,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def build_fmus(out: Path) -> dict[str, Path]:
     """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
-    FMUs and the SSP."""
-    r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
-                       capture_output=True, text=True, timeout=600)
-    if r.returncode != 0:
+    FMUs and the SSP. ``CRANE_COSIM_TEST_BUILD=DIR`` takes an existing build in DIR instead
+    (for a developer's quick re-runs; never set in CI)."""
+    import os
+
+    prebuilt = os.environ.get("CRANE_COSIM_TEST_BUILD")
+    if prebuilt:
+        out = Path(prebuilt).resolve()
+    r = None if prebuilt else subprocess.run(
+        [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
+        capture_output=True, text=True, timeout=600)
+    if r is not None and r.returncode != 0:
         raise RuntimeError(f"build_fmus.py failed:\n{r.stdout}\n{r.stderr}")
-    return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu", "SSP": out / "CraneWind.ssp"}
+    return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu", "SSP": out / "CraneWind.ssp",
+            "CraneWind": out / "CraneWind.fmu", "SSP1": out / "CraneWindOne.ssp"}
 
 
 #: the command line, run as a user would (in a fresh process)
