@@ -26,7 +26,7 @@ PACKAGE = "crane_cosim"
 #: packages the FMUs bundle: a master that imported one would make the FMUs it loads later run
 #: its copy. ``crane_drives`` (the drive profiles) is shared by design; ``build`` reads the
 #: variable tables of ``crane_cosim_fmi`` in the build's own process.
-FMU_SIDE = {"crane_fmu", "wind_fmu", "crane_cosim_fmi"}
+FMU_SIDE = {"crane_fmu", "wind_fmu", "crane_cosim_fmi", "cranewind_fmu"}
 ALLOWED_FMU_SIDE = {("build", "crane_cosim_fmi")}
 
 
