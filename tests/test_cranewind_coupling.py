@@ -152,3 +152,17 @@ def test_the_coupling_imports_no_fmi_code():
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_scenario_names_in_a_one_component_system():
+    """app/names.py: unchanged where the component exists (the two-component system),
+    prefixed with the one component's name otherwise."""
+    from crane_cosim.app.names import system_name
+
+    two = ["wind", "crane"]
+    for n in ("crane.slew.rate.cmd", "wind.seed", "slew.rate.cmd"):
+        assert system_name(n, two) == n
+    one = ["cranewind"]
+    assert system_name("crane.slew.rate.cmd", one) == "cranewind.crane.slew.rate.cmd"
+    assert system_name("wind.seed", one) == "cranewind.wind.seed"
+    assert system_name("cranewind.crane.payload.mass", one) == "cranewind.crane.payload.mass"
