@@ -150,7 +150,10 @@ class CraneWindCoupling:
         h = self.h
         crane, wind = self.crane, self.wind
         saved = crane.get_state()
-        _named("crane", crane.step, t, h, commands, self.air)
+        try:
+            crane.step(t, h, commands, self.air)
+        except Refusal as exc:
+            raise Refusal(f"crane: {exc}") from None
         try:
             wind.set_heights(*self.heights)
             wind_out = wind.advance(t + h)

@@ -15,6 +15,7 @@ import math
 from pythonfmu.default_experiment import DefaultExperiment
 
 from crane_cosim_fmi import __version__
+from crane_cosim_fmi.component import Refusal
 from crane_cosim_fmi.slave import TableSlave, guarded, log
 from crane_fmu.interface import params_from_values as crane_params
 from crane_fmu.simulator import CraneSimulator
@@ -30,6 +31,10 @@ from cranewind_fmu.interface import (
 )
 from wind_fmu.interface import params_from_values as wind_params
 from wind_fmu.model import WindModel
+
+
+def _reraise():
+    raise
 
 
 class CraneWind(TableSlave):
@@ -79,26 +84,40 @@ class CraneWind(TableSlave):
         self._outputs()
 
     def do_step(self, current_time, step_size):
-        if self._model is not None and self._refusal is None:
-            why = self._off_grid(current_time, step_size)
+        m = self._model
+        if m is not None and self._refusal is None:
+            # the fast path (no refusal recorded): checks, then the coupling steps
+            n = steps_in(step_size, m.h)
+            why = self._off_grid(current_time, step_size, n)
             if why:
                 log(self, why)
                 return None                        # fmi2Error, the instance unchanged
+            try:
+                m.advance(n, self._v[COMMANDS])
+            except Refusal as exc:
+                log(self, f"step from t = {current_time} s by {step_size} s refused: {exc}")
+                return False
+            except Exception:  # noqa: BLE001 - nothing may escape; logged with the traceback
+                return guarded(self, "do_step", _reraise, failure=None)
+            v = self._v
+            v[CRANE_OUTPUTS] = m.crane.output_values()
+            v[WIND_OUTPUTS] = m.wind_out
+            return True
         return guarded(self, "do_step", self._step, current_time, step_size, failure=None)
 
-    def _off_grid(self, t, h):
+    def _off_grid(self, t, h, n):
         m = self._model
-        if steps_in(h, m.h) is None:
+        if n is None:
             return (f"communication step {h!r} s is not a whole multiple of the coupling step "
                     f"coupling.step = {m.h!r} s: use a multiple of {m.h!r} s, or set "
                     "coupling.step to a divisor of the communication step")
-        k = m.time_index(t)
-        if k is None or k != m.k:
+        k = round((t - m.t0) / m.h)
+        if k != m.k or abs(m.t0 + k * m.h - t) > 1e-6 * m.h:
             return (f"fmi2DoStep at t = {t!r} s: this instance is at t = "
                     f"{m.t0 + m.k * m.h!r} s on its coupling grid (coupling.step = {m.h!r} s)")
         return None
 
-    def _advance(self, t, h):
+    def _advance(self, t, h):               # the path with a recorded refusal never gets here
         self._model.advance(steps_in(h, self._model.h), self._v[COMMANDS])
         self._outputs()
 
