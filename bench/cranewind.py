@@ -93,8 +93,13 @@ _MASTER = textwrap.dedent("""
 
 
 def _run(code, *args):
+    # the fmpy runs need no project package on the path (an FMU must import its bundled
+    # crane_fmu, compiled, not a checkout's); the master needs crane_cosim
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    if code is _MASTER:
+        env["PYTHONPATH"] = str(ROOT)
     r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
-                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                       text=True, env=env)
     if r.returncode != 0:
         raise RuntimeError(r.stderr[-2000:])
     return json.loads(r.stdout.strip().splitlines()[-1])
