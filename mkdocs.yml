@@ -21,6 +21,7 @@ nav:
   - Getting started: getting-started.md
   - The model: model.md
   - The FMUs: fmus.md
+  - CraneWind.fmu (coupled): cranewind.md
   - Master and scripting: master.md
   - Examples: examples.md
   - Faults: faults.md
