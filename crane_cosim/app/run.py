@@ -24,6 +24,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..engine.execution import Execution, split_name
+from ..engine.hints import suggest
 from ..engine.manipulators import InputProfiles
 from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
 from ..engine.slaves import SlaveError
@@ -204,6 +205,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
             comp, var = split_name(c)
             if c not in known:
                 raise KeyError(f"cannot record {c}: {comp} has no variable {var!r}"
+                               f"{suggest(c, known)}"
                                if comp in ex.slaves else
                                f"cannot record {c}: no component {comp!r}; valid: "
                                f"{sorted(ex.slaves)}")

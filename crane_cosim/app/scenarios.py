@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..engine.hints import suggest
+
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "DEFAULT_RECORD"]
 
 
@@ -67,4 +69,5 @@ def get_scenario(name: str) -> Scenario:
     try:
         return SCENARIOS[name]
     except KeyError:
-        raise KeyError(f"unknown scenario {name!r}; valid: {sorted(SCENARIOS)}") from None
+        raise KeyError(f"unknown scenario {name!r}{suggest(name, SCENARIOS)}; valid: "
+                       f"{sorted(SCENARIOS)}") from None

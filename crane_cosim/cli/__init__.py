@@ -1,50 +1,90 @@
-"""``crane-cosim``: run, list, plot and build from the command line.
+"""The ``crane-cosim`` command: one sub-command per job, one module per command group
+(:mod:`.run`, :mod:`.build`, :mod:`.hil`, :mod:`.ensemble`, :mod:`.calibrate`).
 
-    crane-cosim run [SCENARIO] [--stop T] [--step H] [--out DIR] [--no-plots] [--seed N]
-                    [--set crane.payload.mass=2e4 ...] [--slew PROFILE] [--luff PROFILE]
-                    [--hoist PROFILE] [--parameter-set NAME] [--ssp PATH]
-                    [--faults FILE [--fault-columns]]
-                    [--checkpoint FILE [--checkpoint-every S]] [--resume FILE]
-    crane-cosim list [scenarios|parameter-sets|variables]
-    crane-cosim plot RESULTS.csv [--out DIR]
-    crane-cosim build [--out DIR]
-    crane-cosim hil [SCENARIO|PARAMETER-SET] [--frame H] [--factor F] [--duration T] ...
-                    [--opcua URL [--opcua-rate HZ] [--opcua-users FILE [--opcua-cert DIR]]
-                    [--insecure]] [--faults FILE] [--checkpoint FILE] [--resume FILE]
-    crane-cosim controller [--bench HOST:PORT] [--anti-sway] ...
-    crane-cosim sweep SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR] [--timeseries]
-    crane-cosim envelope [--masses KG,...] [--winds M/S,...] [--seeds N] [--out DIR] ...
-    crane-cosim calibrate SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR]
-                    [--ssp PATH] [--ssp-out PATH]
-    crane-cosim fmu-info FMU
-
-``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
-the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
-number (constant rate), ``paper1``/``paper2`` or ``file.csv[:column]`` (a table with a
-``time`` column, piecewise linear). Exit status: 0 done, 1 a component refused (the CSV
-keeps every row reached), 2 bad usage.
+Conventions of every command: errors are one line on stderr with exit status 2 (a
+component's refusal during a run: 1; Ctrl-C: 130; SIGTERM: 143); a mistyped sub-command,
+option, scenario, parameter set or variable is answered with the nearest valid names; a
+closed pipe (``crane-cosim list variables | head``) ends the command quietly; ``--json``
+prints what a script reads, with a ``schema`` key naming its layout and version.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
+from ..engine.hints import suggest
 from . import build, calibrate, ensemble, hil, run
 from ._common import UsageError
 
-__all__ = ["main", "entry", "UsageError"]
+__all__ = ["main", "entry", "parser", "UsageError"]
 
 #: the command groups, in the order ``--help`` lists their commands
 GROUPS = (run, build, hil, ensemble, calibrate)
 
+DESCRIPTION = """\
+Rigid-flexible boom-hoisting dynamics of a lattice-boom crawler crane and a turbulent
+wind model, as FMI 2.0 co-simulation FMUs: run the paper's cases, sweep, calibrate, and
+drive a real-time HIL bench."""
+EPILOG = """\
+The main job:   crane-cosim run            (paper-slew-50t; CSV, plots and the summary
+                                            beside the paper's numbers in results/)
+Help on one:    crane-cosim COMMAND --help
+Documentation:  docs/ of the project (getting-started.md, master.md, hil.md, ...)
+
+Exit status: 0 done, 1 a component refused during a run (the CSV keeps every row reached),
+2 bad usage (one line on stderr), 130 Ctrl-C, 143 SIGTERM."""
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
+                    argparse.RawDescriptionHelpFormatter):
+    """Every option's default shown where it has one (not for flags and options whose
+    absence is the default), descriptions and epilogs kept as written."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.default in (None, False, argparse.SUPPRESS) or "(default" in text
+                or "%(default)" in text):
+            return text
+        return super()._get_help_string(action)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2) that name the nearest valid choice."""
+
+    def __init__(self, *args, **kw):
+        kw.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kw)
+
+    def error(self, message: str):
+        m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if m:
+            choices = re.findall(r"'([^']*)'", m.group(2)) or \
+                [c.strip() for c in m.group(2).split(",")]
+            message = f"invalid choice {m.group(1)!r}{suggest(m.group(1), choices)}"
+        m = re.match(r"unrecognized arguments: (.*)", message)
+        if m:
+            options = [o for a in self._actions for o in a.option_strings]
+            for sub in self._subparsers._group_actions if self._subparsers else []:
+                for p in getattr(sub, "choices", {}).values():
+                    options += [o for a in p._actions for o in a.option_strings]
+            first = m.group(1).split()[0]
+            message += suggest(first.split("=")[0], sorted(set(options)))
+        self.exit(2, f"{self.prog}: {message}\n")
+
 
 def parser() -> argparse.ArgumentParser:
     """The ``crane-cosim`` argument parser: one sub-command per command of each group."""
-    ap = argparse.ArgumentParser(prog="crane-cosim", description=__doc__.split("\n\n")[0])
-    sub = ap.add_subparsers(dest="cmd")
+    from ..build.sources import version
+
+    ap = Parser(prog="crane-cosim", description=DESCRIPTION, epilog=EPILOG)
+    ap.add_argument("--version", action="version",
+                    version=f"crane-cosim {version()} (Python "
+                            f"{'.'.join(map(str, sys.version_info[:3]))})")
+    sub = ap.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
     for group in GROUPS:
         group.add_parsers(sub)
     return ap
@@ -52,21 +92,25 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     ap = parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv:
+        ap.print_usage(sys.stderr)
+        print("crane-cosim: give a command (the main job: crane-cosim run; all: crane-cosim "
+              "--help)", file=sys.stderr)
+        return 2
     a = ap.parse_args(argv)
-    if a.cmd is None:
-        a = ap.parse_args(["run", *(argv or [])])
     try:
         return a.func(a)
     except KeyboardInterrupt:
         print("crane-cosim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
     except (UsageError, KeyError, ValueError, TypeError, OSError, zipfile.BadZipFile,
             ET.ParseError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"crane-cosim: {' '.join(str(msg).split())}", file=sys.stderr)
         return 2
-
-
 
 
 def entry() -> None:
@@ -83,13 +127,30 @@ def entry() -> None:
 
     try:
         rc = main()
+        sys.stdout.flush()
     except SystemExit as e:
         rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
         if not isinstance(e.code, int) and e.code is not None:
             print(e.code, file=sys.stderr)
-    sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader went away (``| head``): what it read was complete, nothing to say
+        _quiet_stdout()
+        rc = 0
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _quiet_stdout()
     sys.stderr.flush()
     os._exit(rc)
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so that no later flush raises on the closed pipe."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 if __name__ == "__main__":

@@ -14,26 +14,59 @@ def _cmd_build(a) -> int:
 def _cmd_cache(a) -> int:
     from ..build.cache import cached_ssp, ensure_built
 
-    print(ensure_built() if a.build else cached_ssp())
+    path = ensure_built() if a.build else cached_ssp()
+    if a.json:
+        _print_json({"schema": CACHE_SCHEMA, "ssp": str(path), "built": path.is_file()})
+    else:
+        print(path)
     return 0
 
 
 def _cmd_fmu_info(a) -> int:
+    import zipfile
+    from pathlib import Path
+
     from ..build.runtime import fmu_info
 
-    for k, v in fmu_info(a.fmu).items():
+    path = Path(a.fmu)
+    if not path.is_file():
+        raise ValueError(f"fmu-info {path}: no such file")
+    try:
+        info = fmu_info(path)
+    except zipfile.BadZipFile:
+        raise ValueError(f"fmu-info {path}: not an FMU (not a zip file)") from None
+    except KeyError as e:
+        raise ValueError(f"fmu-info {e.args[0] if e.args else path}") from None
+    if a.json:
+        _print_json({"schema": FMU_INFO_SCHEMA, "fmu": str(path), **info})
+        return 0
+    for k, v in info.items():
         print(f"{k + ':':9} {v}")
     return 0
 
 
+#: the layouts of ``--json``
+CACHE_SCHEMA = "crane-cosim/cache/1"
+FMU_INFO_SCHEMA = "crane-cosim/fmu-info/1"
+
+
+def _print_json(doc: dict) -> None:
+    import json
+
+    print(json.dumps(doc, indent=1, default=str))
+
+
 def add_parsers(sub) -> None:
     b = sub.add_parser("build", help="build the FMUs and the SSP")
-    b.add_argument("--out", default="build")
+    b.add_argument("--out", default="build", help="folder for Crane.fmu, Wind.fmu, "
+                   "CraneWind.fmu and the SSPs")
     b.set_defaults(func=_cmd_build)
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
-    c.add_argument("--build", action="store_true")
+    c.add_argument("--build", action="store_true", help="build it if it is missing")
+    c.add_argument("--json", action="store_true", help=f"print as JSON ({CACHE_SCHEMA})")
     c.set_defaults(func=_cmd_cache)
     fi = sub.add_parser("fmu-info", help="what an FMU carries and needs: runtime, Python and "
                                          "numpy versions, sizes, minimum glibc, mode")
-    fi.add_argument("fmu")
+    fi.add_argument("fmu", help="an FMU file (e.g. build/Crane.fmu)")
+    fi.add_argument("--json", action="store_true", help=f"print as JSON ({FMU_INFO_SCHEMA})")
     fi.set_defaults(func=_cmd_fmu_info)

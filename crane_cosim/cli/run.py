@@ -18,10 +18,8 @@ from ._common import (
 
 def _cmd_run(a) -> int:
     from ..app.run import run
-    from ..app.scenarios import get_scenario
-    from ..app.summary import COLUMNS, format_summary, summarize
+    from ..app.summary import COLUMNS
     from ..engine.files import check_stem, writable_file, writable_folder
-    from ..engine.observers import read_csv
 
     # everything that names a file is checked before anything loads or runs
     if a.name is not None:
@@ -59,22 +57,47 @@ def _cmd_run(a) -> int:
                   resume=resume)
     if resume is not None and resume.note:
         print(f"crane-cosim: resume: {resume.note}", file=sys.stderr)
-    if checkpoint is not None and checkpoint.written:
-        print(f"checkpoint: {checkpoint.path} (t = {checkpoint.time:g} s, "
-              f"{checkpoint.size / 1024:.1f} KiB)")
     rate = (res.reached - res.start_time) / res.wall_time if res.wall_time > 0 else math.nan
-    print(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
-          f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
+    report = {"schema": RUN_SCHEMA, "scenario": res.scenario, "steps": res.steps,
+              "step_s": a.step, "start_time_s": res.start_time, "reached_s": res.reached,
+              "wall_s": res.wall_time, "csv": str(res.csv) if res.csv else None,
+              "plots": [str(p) for p in res.plots], "checkpoint": None, "status": "done",
+              "refusal": None, "summary": None}
+    text = print if not a.json else (lambda *args, **kw: None)
+    if checkpoint is not None and checkpoint.written:
+        report["checkpoint"] = {"path": str(checkpoint.path), "time_s": checkpoint.time,
+                                "bytes": checkpoint.size}
+        text(f"checkpoint: {checkpoint.path} (t = {checkpoint.time:g} s, "
+             f"{checkpoint.size / 1024:.1f} KiB)")
+    text(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
+         f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
     if res.csv:
-        print(f"results: {res.csv}")
+        text(f"results: {res.csv}")
     for p in res.plots:
-        print(f"plot:    {p}")
+        text(f"plot:    {p}")
+    rc = _run_outcome(a, res, intr, report, out, scenario, resume, text)
+    if a.json:
+        _print_json(report)
+    return rc
+
+
+def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:
+    """The exit status of a finished run; the summary beside the paper into ``report`` and,
+    unless ``--json``, printed."""
+    from ..app.scenarios import get_scenario
+    from ..app.summary import COLUMNS, format_summary, summarize
+    from ..engine.observers import read_csv
+
     if intr.signal is not None:
+        report["status"] = "interrupted"
         print(f"interrupted at t = {res.reached:g} s; "
               + (f"{res.csv} keeps every row recorded" if res.csv else "nothing recorded"),
               file=sys.stderr)
         return intr.exit_code
     if res.error is not None:
+        report["status"] = "refused"
+        report["refusal"] = {"time_s": res.error.time, "component": res.error.component,
+                             "status": res.error.status, "message": res.error.message}
         print(f"STOPPED at t = {res.error.time:.6g} s by {res.error.component}: "
               f"{res.error.status}: {res.error.message}\n"
               + (f"{res.csv} keeps the rows recorded up to t = {res.reached:g} s"
@@ -99,9 +122,33 @@ def _cmd_run(a) -> int:
         else:
             note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
                     "increments over the windless case)")
-    print(format_summary(sc, summarize(sc, res.data, baseline, res.parameters, res.ssp), note,
-                         parameter_set=a.parameter_set))
+    rows = summarize(sc, res.data, baseline, res.parameters, res.ssp)
+    report["summary"] = [{"quantity": q, "crane_cosim": None if ours != ours else ours,
+                          "paper": paper, "adams": adams} for q, ours, paper, adams in rows]
+    report["note"] = note or None
+    text(format_summary(sc, rows, note, parameter_set=a.parameter_set))
     return 0
+
+
+PROFILE_HELP = """\
+PROFILE (--slew, --luff, --hoist): the rate command over time, one of
+  a number            a constant rate in the input's unit (rad/s; m/s for --hoist)
+  paper1, paper2      the paper's slew signals 1 (1.8 deg/s, 10-75 s) and 2 (3 deg/s,
+                      110-180 s), sinusoidal ramps
+  FILE.csv[:COLUMN]   a table with a 'time' column [s] and the rate column (default: the
+                      first column that is not 'time'), linear between rows
+Values of --set are in the FMU's unit (SI: rad, m, kg, m/s, ...); `crane-cosim list
+variables` shows each unit."""
+
+#: the layouts of ``--json`` (a script checks ``schema`` before it reads the keys)
+RUN_SCHEMA = "crane-cosim/run/1"
+LIST_SCHEMA = "crane-cosim/list/1"
+
+
+def _print_json(doc: dict) -> None:
+    import json
+
+    print(json.dumps(doc, indent=1, allow_nan=False, default=str))
 
 
 def _cmd_list(a) -> int:
@@ -110,33 +157,52 @@ def _cmd_list(a) -> int:
     from ..engine.system import load_system
 
     what = a.what
+    doc: dict = {"schema": LIST_SCHEMA}
+    text = print if not a.json else (lambda *args, **kw: None)
     if what in ("scenarios", None) and not a.ssp:
-        print("scenarios:")
+        text("scenarios:")
+        doc["scenarios"] = []
         for s in SCENARIOS.values():
             drives = ", ".join(f"{k}={v}" for k, v in s.drives.items())
-            print(f"  {s.name:16s} {s.description}; {drives}; stop {s.stop_time:g} s")
+            text(f"  {s.name:16s} {s.description}; {drives}; stop {s.stop_time:g} s")
+            doc["scenarios"].append({"name": s.name, "description": s.description,
+                                     "parameter_set": s.parameter_set,
+                                     "drives": dict(s.drives), "stop_time_s": s.stop_time})
     if what in ("parameter-sets", "variables", None):
         system = load_system(Path(a.ssp) if a.ssp else default_ssp())
         try:
             if what in ("parameter-sets", None):
-                print("parameter sets (in the SSP):")
+                text("parameter sets (in the SSP):")
+                doc["parameter_sets"] = {}
                 for name, per in system.parameter_sets.items():
                     vals = ", ".join(f"{c}.{k}={v:g}" if isinstance(v, float) else f"{c}.{k}={v}"
                                      for c, d in per.items() for k, v in d.items())
                     default = " (default)" if name == system.default_parameter_set else ""
-                    print(f"  {name}{default}: {vals}")
+                    text(f"  {name}{default}: {vals}")
+                    doc["parameter_sets"][name] = {
+                        "default": name == system.default_parameter_set,
+                        "values": {f"{c}.{k}": v for c, d in per.items() for k, v in d.items()}}
             if what in ("variables", None):
                 from fmpy import read_model_description
 
+                doc["variables"] = []
                 for comp in system.components.values():
                     md = read_model_description(str(comp.fmu))
-                    print(f"variables of {comp.name} ({comp.fmu.name}):")
+                    text(f"variables of {comp.name} ({comp.fmu.name}):")
                     for v in md.modelVariables:
-                        unit = f" [{v.unit}]" if getattr(v, "unit", None) else ""
-                        print(f"  {comp.name}.{v.name:28s} {v.causality:9s} {v.type:7s}{unit}"
-                              f"  {v.description or ''}")
+                        unit = getattr(v, "unit", None) or None
+                        shown = f" [{unit}]" if unit else ""
+                        text(f"  {comp.name}.{v.name:28s} {v.causality:9s} {v.type:7s}{shown}"
+                             f"  {v.description or ''}")
+                        doc["variables"].append({
+                            "name": f"{comp.name}.{v.name}", "causality": v.causality,
+                            "type": v.type, "unit": unit, "start": v.start,
+                            "min": getattr(v, "min", None), "max": getattr(v, "max", None),
+                            "description": v.description})
         finally:
             system.close()
+    if a.json:
+        _print_json(doc)
     return 0
 
 
@@ -162,7 +228,12 @@ def _cmd_plot(a) -> int:
 def add_parsers(sub) -> None:
     from ..app.scenarios import SCENARIOS
 
-    r = sub.add_parser("run", help="run a scenario through the SSP")
+    r = sub.add_parser(
+        "run", help="run a scenario through the SSP",
+        description="Run a scenario (or another SSP as it is) through the co-simulation\n"
+                    "master: the CSV and the plots go to --out, the summary beside the\n"
+                    "paper's numbers to stdout.",
+        epilog=PROFILE_HELP)
     r.add_argument("scenario", nargs="?", default=None,
                    help=f"one of {sorted(SCENARIOS)} (default paper-slew-50t; with another "
                         "--ssp than the project's and no scenario: that SSP as it is, with its "
@@ -177,6 +248,8 @@ def add_parsers(sub) -> None:
                         "of another SSP)")
     r.add_argument("--no-plots", action="store_true", help="write the CSV only")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true",
+                   help=f"print the run's report and summary as JSON ({RUN_SCHEMA})")
     r.add_argument("--seed", type=int, help="seed of the wind turbulence")
     r.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
@@ -200,10 +273,13 @@ def add_parsers(sub) -> None:
                         "--stop")
     r.set_defaults(func=_cmd_run)
     li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
-    li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"])
-    li.add_argument("--ssp")
+    li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"],
+                    help="what to list (default: all three)")
+    li.add_argument("--ssp", help="SSP package (default: the project's)")
+    li.add_argument("--json", action="store_true",
+                    help=f"print the lists as JSON ({LIST_SCHEMA})")
     li.set_defaults(func=_cmd_list)
     p = sub.add_parser("plot", help="plot a results CSV to PNG files")
-    p.add_argument("csv")
+    p.add_argument("csv", help="a results CSV of crane-cosim run or hil (with a time column)")
     p.add_argument("--out", help="folder for the PNGs (default: beside the CSV)")
     p.set_defaults(func=_cmd_plot)

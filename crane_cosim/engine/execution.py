@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from .algorithm import FixedStepJacobi
+from .hints import suggest
 from .observers import Observer
 from .slaves import FMUSlave, Slave
 from .system import System, load_system
@@ -122,9 +123,10 @@ class Execution:
                 known = slaves[comp].variables()
                 for var in values:
                     if known.get(var, ("",))[0] != "parameter":
+                        names = [n for n, (c, _) in known.items() if c == "parameter"]
                         raise KeyError(
-                            f"{comp}.{var} is not a parameter of {comp}; parameters: "
-                            f"{sorted(n for n, (c, _) in known.items() if c == 'parameter')}")
+                            f"{comp}.{var} is not a parameter of {comp}"
+                            f"{suggest(var, names)} (crane-cosim list variables lists them)")
             h = step if step is not None else (system.base_step or 0.01)
             t0 = system.start_time if start_time is None else start_time
             return cls(slaves, system.connections, h, t0, parameters=params, clock=clock,

@@ -19,6 +19,8 @@ from collections import deque
 from ctypes import byref, c_void_p
 from typing import Callable, Protocol, Sequence
 
+from .hints import suggest
+
 __all__ = ["Slave", "SlaveError", "FMUSlave", "PythonSlave"]
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
@@ -182,8 +184,9 @@ class FMUSlave:
         try:
             return self._vars[name]
         except KeyError:
-            raise KeyError(f"{self.name} has no variable {name!r}; valid: "
-                           f"{sorted(self._vars)}") from None
+            raise KeyError(f"{self.name} has no variable {name!r}"
+                           f"{suggest(name, self._vars)} (crane-cosim list variables lists "
+                           "them)") from None
 
     def refs(self, names: Sequence[str]):
         """A handle for these Real variables: value references and a value buffer as ctypes
@@ -330,7 +333,8 @@ class PythonSlave:
     def refs(self, names):
         for n in names:
             if n not in self._in and n not in self._out:
-                raise KeyError(f"{self.name} has no variable {n!r}")
+                raise KeyError(f"{self.name} has no variable {n!r}"
+                               f"{suggest(n, [*self._in, *self._out])}")
         return list(names)
 
     def setup(self, start_time):

@@ -24,6 +24,7 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .hints import suggest
 from .ssv import read_parameter_set
 
 __all__ = ["System", "Component", "Connection", "load_system", "read_parameter_set"]
@@ -73,7 +74,8 @@ class System:
         ``KeyError`` listing the valid ones."""
         key = self.default_parameter_set if name is None else name
         if key not in self.parameter_sets:
-            raise KeyError(f"unknown parameter set {name!r}; valid: "
+            raise KeyError(f"unknown parameter set {name!r}"
+                           f"{suggest(name, self.parameter_sets)}; valid: "
                            f"{sorted(self.parameter_sets)}")
         return self.parameter_sets[key]
 
