@@ -20,6 +20,7 @@ from pythonfmu import Boolean, Fmi2Slave, Integer, Real
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from .component import Refusal
+from .table import bounded_inputs
 
 __all__ = ["register_table", "get_values", "set_values", "get_integers", "set_integers",
            "get_booleans", "set_booleans", "enter_initialization", "exit_initialization",
@@ -208,6 +209,7 @@ class TableSlave(Fmi2Slave):
         self._model = None
         self._refusal = None
         self._start_time = 0.0
+        self._bounded = bounded_inputs(self.VARIABLES)
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
@@ -245,11 +247,19 @@ class TableSlave(Fmi2Slave):
                 self._refuse(str(exc))
 
     def _input_problems(self):
-        """Real inputs that are not finite (the model would start from NaN)."""
+        """Real inputs that are not finite (the model would start from NaN) or outside
+        their declared range."""
         return [f"input {var.name} = {self._v[i]!r}: must be a finite number"
                 for i, var in enumerate(self.VARIABLES)
                 if var.causality == "input" and var.type == "Real"
-                and not math.isfinite(self._v[i])]
+                and not math.isfinite(self._v[i])] + self._out_of_range()
+
+    def _out_of_range(self):
+        """An input outside its declared ``min``/``max``, one line each naming it and the
+        range (NaN passes here: the model refuses a non-finite input itself)."""
+        v = self._v
+        return [f"input {self.VARIABLES[i].name} = {v[i]!r}{msg}"
+                for i, lo, hi, msg in self._bounded if v[i] < lo or v[i] > hi]
 
     def _refuse(self, msg):
         self._refusal = msg
@@ -262,6 +272,12 @@ class TableSlave(Fmi2Slave):
         if self._refusal is not None:
             log(self, f"step at t = {t} s refused: {self._refusal}")
             return False
+        v = self._v
+        for i, lo, hi, _ in self._bounded:
+            if v[i] < lo or v[i] > hi:
+                log(self, f"step from t = {t} s by {h} s refused: "
+                          + "; ".join(self._out_of_range()))
+                return False
         try:
             self._advance(t, h)
         except Refusal as exc:

@@ -5,7 +5,11 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 __all__ = ["Var", "UNITS", "parameter", "parameter_vars", "input_", "output",
-           "markdown_table"]
+           "markdown_table", "DESCRIPTION_MAX", "bounded_inputs"]
+
+#: longest ``description`` of a variable in modelDescription.xml (the provenance of a
+#: parameter is in its :class:`~crane_cosim_fmi.component.ParameterInfo` and docs/model.md)
+DESCRIPTION_MAX = 120
 
 
 class Var(NamedTuple):
@@ -18,7 +22,10 @@ class Var(NamedTuple):
     start: Any          # start value (None for calculated outputs)
     unit: str | None    # SI unit symbol of a Real (a key of UNITS)
     display: str | None # display unit for humans ("deg", "t", "kN") or None
-    description: str
+    description: str    # one line, at most DESCRIPTION_MAX characters (provenance: the docs)
+    min: float | None = None      # declared range (FMI ``min``/``max``), None: unbounded
+    max: float | None = None
+    nominal: float | None = None  # FMI ``nominal`` of a Real whose scale is far from 1
 
     @property
     def initial(self) -> str | None:
@@ -26,25 +33,52 @@ class Var(NamedTuple):
         return {"parameter": "exact", "output": "calculated"}.get(self.causality)
 
 
-def parameter(name, start, unit, description, type="Real", display=None, variability="fixed"):
+def _nominal(type, start):
+    """A ``nominal`` where it helps a solver's scaling: Reals of magnitude >= 100."""
+    if type == "Real" and isinstance(start, (int, float)) and abs(start) >= 100.0:
+        return abs(float(start))
+    return None
+
+
+def parameter(name, start, unit, description, type="Real", display=None, variability="fixed",
+              min=None, max=None):
     if type != "Real":
         unit = display = None
-    return Var(name, type, "parameter", variability, start, unit, display, description)
+    return Var(name, type, "parameter", variability, start, unit, display, description,
+               min, max, _nominal(type, start))
 
 
 def parameter_vars(infos) -> list[Var]:
     """The parameter rows of an FMU from its component's
-    :class:`~crane_cosim_fmi.component.ParameterInfo` table (the description carries the
-    provenance in brackets)."""
-    return [parameter(i.fmu_name, i.default, i.unit, f"{i.description} [{i.source}]",
+    :class:`~crane_cosim_fmi.component.ParameterInfo` table: the one-line description, and
+    the valid range as ``min``/``max`` (an open end is declared as its bound; the component
+    refuses the bound itself). The provenance stays in the table and the docs."""
+    return [parameter(i.fmu_name, i.default, i.unit, i.description,
                       type="Integer" if i.integer else "Real",
-                      display=None if i.display in (None, i.unit) else i.display)
+                      display=None if i.display in (None, i.unit) else i.display,
+                      min=i.low, max=i.high)
             for i in infos]
 
 
-def input_(name, start, unit, description, type="Real", display=None):
+def input_(name, start, unit, description, type="Real", display=None, min=None, max=None):
+    """An input; ``min``/``max``: its declared range, the FMU refuses a step from a value
+    outside it (:func:`bounded_inputs`)."""
     return Var(name, type, "input", "continuous" if type == "Real" else "discrete", start,
-               unit, display, description)
+               unit, display, description, min, max)
+
+
+def bounded_inputs(table) -> tuple[tuple[int, float, float, str], ...]:
+    """``(value reference, min, max, message)`` of every input of ``table`` with a declared
+    range; the message is the refusal's text after the value."""
+    out = []
+    for i, v in enumerate(table):
+        if v.causality == "input" and (v.min is not None or v.max is not None):
+            lo = -float("inf") if v.min is None else float(v.min)
+            hi = float("inf") if v.max is None else float(v.max)
+            unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+            out.append((i, lo, hi, f"{unit} is outside its declared range [{lo:g}, {hi:g}]"
+                                   f"{unit}"))
+    return tuple(out)
 
 
 def output(name, unit, description, type="Real", display=None):

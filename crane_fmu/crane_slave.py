@@ -18,9 +18,8 @@ from crane_fmu.simulator import CraneSimulator
 
 class Crane(TableSlave):
     author = "crane-cosim"
-    description = ("9-DOF rigid-flexible boom-hoisting model of a lattice-boom crawler crane "
-                   "(slew, luff, boom-head elasticity, hoist rope, payload swing) with GB/T 3811 "
-                   "wind loads")
+    description = ("9-DOF boom-hoisting model of a lattice-boom crawler crane: slew, luff, boom "
+                   "elasticity, rope, payload swing, wind loads")
     version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES

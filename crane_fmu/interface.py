@@ -23,38 +23,62 @@ from .simulator import (
 )
 
 __all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "SOLVER_DEFAULTS",
-           "params_from_values", "COMMANDS", "WIND", "OUTPUT_VALUES"]
+           "params_from_values", "COMMANDS", "WIND", "OUTPUT_VALUES", "INPUT_RANGES"]
 
-#: FMU-only settings (not physics): name -> (default, unit, description)
+#: FMU-only settings (not physics): name -> (default, unit, description, (min, max), why the
+#: range); the model refuses the open lower end of ``rope.slack.time_limit`` (0) itself
 SOLVER_DEFAULTS = {
     "solver.max_step": (MAX_STEP_DEFAULT, "s",
                         "longest RK4 sub-step inside a communication step; the step is "
-                        "divided into ceil(H / max_step) equal sub-steps"
-                        f" [range [{MAX_STEP_RANGE[0]:g}, {MAX_STEP_RANGE[1]:g}] s: shorter "
-                        "sub-steps add only round-off and work, longer ones cannot follow the "
-                        "swing; also at most 2 / omega of the stiffest mode (RK4 stability), "
-                        f"and a step may take at most {MAX_SUBSTEPS} sub-steps]"),
+                        "divided into ceil(H / max_step) equal sub-steps", MAX_STEP_RANGE,
+                        "shorter sub-steps add only round-off and work, longer ones cannot "
+                        "follow the swing; also at most 2 / omega of the stiffest mode (RK4 "
+                        f"stability), and a step may take at most {MAX_SUBSTEPS} sub-steps"),
     "rope.slack.time_limit": (SLACK_TIME_LIMIT_DEFAULT, "s",
                               "longest time the rope may stay slack (payload falling or "
-                              "bouncing) before a step is refused with fmi2Discard"
-                              f" [range (0, {SLACK_TIME_LIMIT_RANGE[1]:g}] s: an hour of "
-                              "slack rope is no lift any more]"),
+                              "bouncing) before a step is refused with fmi2Discard",
+                              SLACK_TIME_LIMIT_RANGE,
+                              "an hour of slack rope is no lift any more (0 itself is refused)"),
 }
 
 PARAMETERS: list[Var] = parameter_vars(parameter_info()) + [
-    parameter(name, d, u, desc) for name, (d, u, desc) in SOLVER_DEFAULTS.items()]
+    parameter(name, d, u, desc, min=r[0], max=r[1])
+    for name, (d, u, desc, r, _) in SOLVER_DEFAULTS.items()]
+
+#: declared ranges of the inputs (FMI ``min``/``max``; a step from a value outside is refused
+#: with fmi2Discard). Not drive limits -- the model has none -- but the edge of what can be a
+#: crane's command: the fastest crawler-crane slew drives turn ~1 rpm (0.1 rad/s), the paper
+#: slews at 0.052 rad/s; a luff command of 1 rad/s sweeps the luffing range in 1.6 s; a hook
+#: speed of 50 m/s is twice free fall after 2.5 s (tests drive 1.2 rad/s, 0.5 rad/s, 25 m/s
+#: to push the model past its validity); 150 m/s is above the strongest gust ever measured
+#: (113 m/s). docs/fmus-metadata.md.
+INPUT_RANGES = {
+    "slew.rate.cmd": (-3.0, 3.0),
+    "luff.rate.cmd": (-1.0, 1.0),
+    "hoist.rate.cmd": (-50.0, 50.0),
+    "wind.head.vel.x": (-150.0, 150.0),
+    "wind.head.vel.y": (-150.0, 150.0),
+    "wind.payload.vel.x": (-150.0, 150.0),
+    "wind.payload.vel.y": (-150.0, 150.0),
+}
+
+
+def _in(name, unit, description, **kw):
+    lo, hi = INPUT_RANGES[name]
+    return input_(name, 0.0, unit, description, min=lo, max=hi, **kw)
+
 
 _INPUTS: list[Var] = [
-    input_("slew.rate.cmd", 0.0, "rad/s", "commanded slew rate, about +z (counter-clockwise "
-           "seen from above); the drive reaches it at the end of the step", display="deg/s"),
-    input_("luff.rate.cmd", 0.0, "rad/s", "commanded luffing rate, positive raises the boom",
-           display="deg/s"),
-    input_("hoist.rate.cmd", 0.0, "m/s", "commanded hoist rate, positive pays rope out "
-           "(lowers the payload)"),
-    input_("wind.head.vel.x", 0.0, "m/s", "air velocity at the boom head, global x"),
-    input_("wind.head.vel.y", 0.0, "m/s", "air velocity at the boom head, global y"),
-    input_("wind.payload.vel.x", 0.0, "m/s", "air velocity at the payload, global x"),
-    input_("wind.payload.vel.y", 0.0, "m/s", "air velocity at the payload, global y"),
+    _in("slew.rate.cmd", "rad/s", "commanded slew rate, about +z (counter-clockwise seen from "
+        "above); the drive reaches it at the end of the step", display="deg/s"),
+    _in("luff.rate.cmd", "rad/s", "commanded luffing rate, positive raises the boom",
+        display="deg/s"),
+    _in("hoist.rate.cmd", "m/s", "commanded hoist rate, positive pays rope out (lowers the "
+        "payload)"),
+    _in("wind.head.vel.x", "m/s", "air velocity at the boom head, global x"),
+    _in("wind.head.vel.y", "m/s", "air velocity at the boom head, global y"),
+    _in("wind.payload.vel.x", "m/s", "air velocity at the payload, global x"),
+    _in("wind.payload.vel.y", "m/s", "air velocity at the payload, global y"),
 ]
 #: the inputs in the order the simulator takes them (:data:`~.simulator.STEP_INPUT_NAMES`)
 INPUTS: list[Var] = [next(v for v in _INPUTS if v.name == n) for n in STEP_INPUT_NAMES]
@@ -93,8 +117,7 @@ _OUT = {
     "luff.torque": ("N.m", "kN.m", "torque the luffing drive applies about the pivot, positive "
                     "raising the boom (drive reaction)"),
     "hoist.force": ("N", "kN", "pull of the hoist on the hook block, positive holding the load "
-                    "(drive reaction; line pull at the drum = hoist.force / rope.falls); "
-                    "drive power = -hoist.force * rope.rate"),
+                    "(drive reaction; line pull = hoist.force / rope.falls)"),
     "rope.slack": (None, None, "the rope is slack at this instant (tension 0)"),
 }
 OUTPUTS: list[Var] = [

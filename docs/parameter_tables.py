@@ -71,8 +71,9 @@ def solver_table() -> str:
     from crane_fmu.interface import SOLVER_DEFAULTS
 
     lines = ["| FMU name | value | unit | what |", "| --- | --- | --- | --- |"]
-    for name, (value, unit, desc) in SOLVER_DEFAULTS.items():
-        lines.append(f"| `{name}` | {value:g} | {unit} | {_cell(desc)} |")
+    for name, (value, unit, desc, (lo, hi), why) in SOLVER_DEFAULTS.items():
+        lines.append(f"| `{name}` | {value:g} | {unit} | {_cell(desc)} [range "
+                     f"[{lo:g}, {hi:g}] {unit}: {_cell(why)}] |")
     return "\n".join(lines)
 
 

@@ -73,7 +73,8 @@ def test_fmu_validates_and_declares_the_contract(fmus, name):
     with zipfile.ZipFile(fmus[name]) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
         names = z.namelist()
-    assert f"binaries/linux64/{name}.so" in names and f"binaries/win64/{name}.dll" in names
+    assert f"binaries/linux64/{name}.so" in names
+    assert {n.split("/")[1] for n in names if n.startswith("binaries/")} == {"linux64"}
     defined = {u.get("name") for u in root.find("UnitDefinitions")}
     svs = root.find("ModelVariables").findall("ScalarVariable")
     by_name = {sv.get("name"): sv for sv in svs}

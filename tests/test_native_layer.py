@@ -70,13 +70,14 @@ def unzipped(fmus, tmp_path_factory):
 @pytest.mark.parametrize("name", ["Crane", "Wind"])
 def test_fmus_carry_the_native_layer_and_the_python_record(fmus, unzipped, name):
     """binaries/linux64/<id>.so is our loader (not pythonfmu's binary), beside it the
-    implementation; the win64 binary is pythonfmu's; the record names this Python."""
+    implementation; no other platform (pythonfmu's win64 DLL is dropped unless the build
+    asks for it with --stock-win64); the record names this Python."""
     with zipfile.ZipFile(fmus[name]) as z:
         names = set(z.namelist())
         loader = z.read(f"binaries/linux64/{name}.so")
         assert f"binaries/linux64/{name}-python.so" in names
         assert loader != pythonfmu_binary("linux64")
-        assert z.read(f"binaries/win64/{name}.dll") == pythonfmu_binary("win64")
+        assert not any(n.startswith("binaries/win64/") for n in names)
         rec = read_record(z.read(RECORD).decode())
     md = unzipped[name][1]
     assert rec["version"] == [f"{sys.version_info.major}.{sys.version_info.minor}"]

@@ -13,14 +13,21 @@ from .model import DEFAULT_HEAD_HEIGHT, DEFAULT_PAYLOAD_HEIGHT, OUTPUT_NAMES
 from .parameters import WindParameters, parameter_info
 
 __all__ = ["VARIABLES", "VR", "PARAMETERS", "INPUTS", "OUTPUTS", "params_from_values",
-           "HEIGHTS", "OUTPUT_VALUES"]
+           "HEIGHTS", "OUTPUT_VALUES", "HEIGHT_RANGE"]
 
 PARAMETERS: list[Var] = parameter_vars(parameter_info())
 
+#: declared range of the probe heights (FMI ``min``/``max``; a step from a value outside is
+#: refused): +-10 km holds every crane (a 500 m boom over 2000 m of rope reaches -1500 m) and
+#: catches heights given in mm (docs/fmus-metadata.md)
+HEIGHT_RANGE = (-1.0e4, 1.0e4)
+
 INPUTS: list[Var] = [
     input_("head.height", DEFAULT_HEAD_HEIGHT, "m", "height of the boom head above the "
-           "ground datum (global z), for the profile and the turbulence time constant"),
-    input_("payload.height", DEFAULT_PAYLOAD_HEIGHT, "m", "height of the payload (global z)"),
+           "ground datum (global z), for the profile and the turbulence time constant",
+           min=HEIGHT_RANGE[0], max=HEIGHT_RANGE[1]),
+    input_("payload.height", DEFAULT_PAYLOAD_HEIGHT, "m", "height of the payload (global z)",
+           min=HEIGHT_RANGE[0], max=HEIGHT_RANGE[1]),
 ]
 
 _OUT = {

@@ -17,8 +17,8 @@ from wind_fmu.model import WindModel
 
 class Wind(TableSlave):
     author = "crane-cosim"
-    description = ("Mean wind with a power-law profile plus Gauss-Markov (Ornstein-Uhlenbeck) "
-                   "turbulence at the boom head and the payload; seeded, step-independent")
+    description = ("Mean wind (power-law profile) plus Ornstein-Uhlenbeck turbulence at the boom "
+                   "head and the payload; seeded")
     version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES

@@ -35,11 +35,14 @@ __all__ = ["main", "build_all"]
 
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
-              quiet: bool = False, host_python: bool = False) -> dict[str, Path]:
+              quiet: bool = False, host_python: bool = False,
+              stock_win64: bool = False) -> dict[str, Path]:
     """Build the FMUs ``names`` (default all) into ``out``, and the SSP when all are built;
     returns ``{name: path}`` with ``"SSP"`` for the package. The FMUs are portable (they
     carry their Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native layer,
-    or a Python without a shared libpython: then with a warning)."""
+    or a Python without a shared libpython: then with a warning). ``stock_win64`` keeps
+    pythonfmu's stock win64 binary (docs/fmus-metadata.md: untested, needs an installed
+    Python, none of the native layer's state machine)."""
     from .fmus import build_fmu, check_fmu
     from .native import compile_native
     from .sources import FMUS
@@ -81,7 +84,7 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
             say("--host-python: the FMUs use the Python of the process that loads them")
         for name in names:
             t0 = time.perf_counter()
-            built[name] = path = build_fmu(name, out, native, runtime)
+            built[name] = path = build_fmu(name, out, native, runtime, stock_win64)
             if check:
                 check_fmu(path)
             say(f"{path} built{' and checked' if check else ''} "
@@ -108,12 +111,17 @@ def main(argv=None) -> int:
     ap.add_argument("--host-python", action="store_true",
                     help="small FMUs that use the host's Python (in a C host: the build's "
                          "Python) instead of carrying their own runtime (the default)")
+    ap.add_argument("--stock-win64", action="store_true",
+                    help="also list win64, with pythonfmu's stock DLL: untested, it needs a "
+                         "Python installed on the Windows host and has none of the native "
+                         "layer's state machine or refusals (docs/fmus-metadata.md)")
     ap.add_argument("names", nargs="*", default=list(FMUS),
                     help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
     args = ap.parse_args(argv)
     try:
         build_all(args.out, args.names, check=not args.no_check,
-                  stock_binary=args.stock_binary, host_python=args.host_python)
+                  stock_binary=args.stock_binary, host_python=args.host_python,
+                  stock_win64=args.stock_win64)
     except ValueError as e:
         ap.error(str(e))
     return 0

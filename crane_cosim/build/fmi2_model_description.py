@@ -19,9 +19,25 @@ def _num(x) -> str:
     return repr(float(x))
 
 
-def patch_model_description(xml_bytes: bytes, table, units) -> bytes:
-    """The modelDescription.xml of a pythonfmu build completed from the variable table."""
+def patch_model_description(xml_bytes: bytes, table, units, generation_tool: str | None = None,
+                            needs_execution_tool: bool | None = None,
+                            description_max: int | None = None) -> bytes:
+    """The modelDescription.xml of a pythonfmu build completed from the variable table:
+    ``initial``, units, ``min``/``max``/``nominal`` of every bounded variable, initial
+    unknowns, capability flags; ``generation_tool`` replaces pythonfmu's
+    ``generationTool``, ``needs_execution_tool`` sets the CoSimulation flag (False: the FMU
+    carries everything it runs with); a description longer than ``description_max`` is an
+    error."""
     root = ET.fromstring(xml_bytes)
+    if generation_tool is not None:
+        root.set("generationTool", generation_tool)
+    if description_max is not None:
+        long = [(e.get("name") or "the model", len(e.get("description") or ""))
+                for e in [root, *root.iter("ScalarVariable")]
+                if len(e.get("description") or "") > description_max]
+        if long:
+            raise RuntimeError(f"descriptions longer than {description_max} characters: "
+                               f"{long}")
     svs = root.find("ModelVariables").findall("ScalarVariable")
     names = [sv.get("name") for sv in svs]
     if names != [v.name for v in table]:
@@ -35,6 +51,10 @@ def patch_model_description(xml_bytes: bytes, table, units) -> bytes:
         elem = sv.find(var.type)
         if var.initial == "calculated":
             elem.attrib.pop("start", None)
+        for attr in ("min", "max", "nominal"):
+            bound = getattr(var, attr)
+            if bound is not None and var.type in ("Real", "Integer"):
+                elem.set(attr, _num(bound) if var.type == "Real" else str(int(bound)))
         if var.type == "Real":
             if var.unit not in units:
                 raise RuntimeError(f"{var.name}: unit {var.unit!r} has no definition")
@@ -61,6 +81,8 @@ def patch_model_description(xml_bytes: bytes, table, units) -> bytes:
     cs.set("canSerializeFMUstate", "true")
     cs.set("canInterpolateInputs", "false")
     cs.set("canHandleVariableCommunicationStepSize", "true")
+    if needs_execution_tool is not None:
+        cs.set("needsExecutionTool", "true" if needs_execution_tool else "false")
     ms = root.find("ModelStructure")
     for child in list(ms):
         ms.remove(child)

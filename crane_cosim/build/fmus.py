@@ -25,16 +25,28 @@ from .runtime import build_prefixes, shared_library
 from .sources import FMUS, package_dir
 from .zips import rewrite_zip
 
-__all__ = ["build_fmu", "check_fmu"]
+__all__ = ["build_fmu", "check_fmu", "PLATFORMS"]
 
 
-def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=None) -> Path:
+#: the platforms an FMU lists (``binaries/<platform>/``): the ones built and tested
+PLATFORMS = ("linux64",)
+
+
+def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=None,
+              stock_win64: bool = False) -> Path:
     """Build and patch one FMU, with the native FMI layer unless ``native`` is None, and the
     embedded Python runtime ``runtime`` (a :class:`.runtime.Runtime`: a portable FMU) unless
-    that is None (an FMU that uses the host's Python); returns its path."""
+    that is None (an FMU that uses the host's Python); returns its path.
+
+    The FMU lists linux64 only: pythonfmu's other prebuilt binaries (win64) are dropped
+    unless ``stock_win64``, which keeps its stock win64 DLL (untested here: it needs an
+    installed Python on the Windows host and has none of the native layer's state machine
+    and refusals)."""
     from pythonfmu import FmuBuilder
 
-    from crane_cosim_fmi.table import UNITS
+    from crane_cosim_fmi.table import DESCRIPTION_MAX, UNITS
+
+    from .sources import version
 
     script_pkg, script, packages, table_module = FMUS[name]
     table = importlib.import_module(table_module).VARIABLES
@@ -59,7 +71,12 @@ def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=N
                                         canSerializeFMUstate=True))
         with zipfile.ZipFile(fmu) as z:
             md = z.read("modelDescription.xml")
-        md = patch_model_description(md, table, UNITS)
+        md = patch_model_description(md, table, UNITS,
+                                     generation_tool=f"crane-cosim {version()}",
+                                     needs_execution_tool=runtime is None,
+                                     description_max=DESCRIPTION_MAX)
+        keep = PLATFORMS + (("win64",) if stock_win64 else ())
+        _drop_platforms(fmu, keep)
         rewrite_zip(fmu, {"modelDescription.xml": md})
         if native is not None:
             root = ET.fromstring(md)
@@ -71,6 +88,18 @@ def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=N
         shutil.copy(fmu, tmp)
         tmp.replace(target)
     return target
+
+
+def _drop_platforms(fmu: Path, keep) -> None:
+    """Remove ``binaries/<platform>/`` of every platform not in ``keep``."""
+    tmp = fmu.with_suffix(".drop")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            parts = item.filename.split("/")
+            if parts[0] == "binaries" and len(parts) > 2 and parts[1] not in keep:
+                continue
+            zout.writestr(item, zin.read(item.filename), zipfile.ZIP_DEFLATED)
+    tmp.replace(fmu)
 
 
 _SMOKE = textwrap.dedent("""
