@@ -266,8 +266,7 @@ def test_state_is_refused_when_it_does_not_fit():
 
 # ------------------------------------------------------------ edge rules
 def test_zero_mean_speed_is_valid_and_gives_zero_wind():
-    p = WindParameters()                       # FMU default: no wind
-    assert p.mean_speed == 0.0
+    p = WindParameters(mean_speed=0.0)         # the paper's windless cases
     with warnings.catch_warnings(), np.errstate(all="raise"):
         warnings.simplefilter("error")
         model = WindModel(p)

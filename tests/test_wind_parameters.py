@@ -10,6 +10,7 @@ import pytest
 
 from wind_fmu import PAPER_DIRECTION, WindModel, WindParameters, parameter_info, wind_pressure
 from wind_fmu.noise import BLOCK_SIZE, normal_block, stream_key
+from wind_fmu.parameters import DEFAULT_MEAN_SPEED, PAPER_ONSET_TIME
 
 FMU_CONTRACT = {"mean.speed", "mean.direction", "reference.height", "profile.exponent",
                 "turbulence.intensity", "seed", "onset.time", "onset.ramp"}
@@ -30,13 +31,16 @@ def test_every_field_is_documented_and_the_fmu_names_are_the_contract():
         WindParameters().mean_speed = 1.0
 
 
-def test_defaults_are_no_wind_and_the_paper_case_differs_only_in_speed():
+def test_defaults_give_wind_from_the_start_and_the_paper_case_differs_in_speed_and_onset():
+    """Issue 19: a standalone Wind.fmu shows wind (10 m/s from t = 0); the paper's values
+    (9.35 m/s applied at 100 s) are in paper_case() and the SSP's parameter sets."""
     d = WindParameters().check()
-    assert d.mean_speed == 0.0
+    assert d.mean_speed == DEFAULT_MEAN_SPEED == 10.0
     assert d.mean_direction == PAPER_DIRECTION == math.radians(30.0)
-    assert d.onset_time == 100.0 and d.onset_ramp == 0.0 and d.profile_exponent == 0.0
+    assert d.onset_time == 0.0 and d.onset_ramp == 0.0 and d.profile_exponent == 0.0
     paper = WindParameters.paper_case().check()
-    assert paper == d.replace(mean_speed=9.35)
+    assert paper == d.replace(mean_speed=9.35, onset_time=PAPER_ONSET_TIME)
+    assert PAPER_ONSET_TIME == 100.0
     got = WindParameters.from_fmu({"mean.speed": 9.35, "seed": 3,
                                    "turbulence.intensity": 0.1})
     assert (got.mean_speed, got.seed, got.turbulence_intensity) == (9.35, 3, 0.1)

@@ -27,6 +27,7 @@ __all__ = [
     "PAPER_MEAN_SPEED",
     "PAPER_DIRECTION",
     "PAPER_ONSET_TIME",
+    "DEFAULT_MEAN_SPEED",
     "SEED_MAX",
 ]
 
@@ -36,6 +37,9 @@ PAPER_MEAN_SPEED = 9.35
 PAPER_DIRECTION = math.radians(30.0)
 #: Paper Sect. 4.3: "the model applies wind load at 100 s" [s].
 PAPER_ONSET_TIME = 100.0
+#: Default mean speed [m/s]: a standalone Wind.fmu shows wind (Beaufort 5, the paper's
+#: grade, spans 8.0-10.7 m/s; 10 m/s is also the usual reference of wind statistics).
+DEFAULT_MEAN_SPEED = 10.0
 #: Largest seed: an FMI 2.0 Integer is a signed 32-bit int; seeds are 0..2**31-1.
 SEED_MAX = 2**31 - 1
 
@@ -51,18 +55,19 @@ def _p(default, *, fmu, unit, desc, source, low=None, high=None, low_open=False,
 class WindParameters(ParameterSet):
     """Frozen parameter set of the wind model; SI units throughout.
 
-    Defaults give **no wind** (``mean_speed = 0``), the FMU's default; every
-    other default is the paper's case or a documented assumption, so setting
-    only ``mean_speed = 9.35`` reproduces the paper's wind case
-    (:meth:`paper_case`).  See each field's ``metadata`` (or
-    :func:`parameter_info`) for unit, range and provenance.
+    Defaults give a **meaningful standalone wind**: 10 m/s from t = 0
+    (:data:`DEFAULT_MEAN_SPEED`), so that a bare run of Wind.fmu shows wind; the
+    paper's cases set their values (9.35 m/s applied at 100 s, or no wind) in
+    the SSP's parameter sets and in :meth:`paper_case`.  See each field's
+    ``metadata`` (or :func:`parameter_info`) for unit, range and provenance.
     """
 
     mean_speed: float = _p(
-        0.0, fmu="mean.speed", unit="m/s", low=0.0, high=100.0,
+        DEFAULT_MEAN_SPEED, fmu="mean.speed", unit="m/s", low=0.0, high=100.0,
         desc="mean horizontal wind speed v_ref at the reference height",
-        source="paper Sect. 4.1 uses 9.35 m/s (grade-5 wind); default 0 = no "
-               "wind until set (FMU contract); 100 m/s cap catches unit mistakes")
+        source="assumed: 10 m/s so that a standalone run shows wind (Beaufort 5); the "
+               "paper's 9.35 m/s (Sect. 4.1, grade-5 wind) and its windless cases are in "
+               "the SSP's parameter sets; 100 m/s cap catches unit mistakes")
     mean_direction: float = _p(
         PAPER_DIRECTION, fmu="mean.direction", unit="rad",
         low=-2.0 * math.pi, high=2.0 * math.pi,
@@ -92,9 +97,10 @@ class WindParameters(ParameterSet):
         desc="seed of the turbulence; the sample path is a function of (seed, t)",
         source="assumed: FMI Integer, non-negative int32")
     onset_time: float = _p(
-        PAPER_ONSET_TIME, fmu="onset.time", unit="s", low=0.0, high=1.0e9,
+        0.0, fmu="onset.time", unit="s", low=0.0, high=1.0e9,
         desc="time t_on before which the wind is exactly zero",
-        source="paper Sect. 4.3: wind applied at 100 s")
+        source="assumed: 0, wind from the start of a standalone run; the paper's wind "
+               "case applies it at 100 s (Sect. 4.3), in its parameter set")
     onset_ramp: float = _p(
         0.0, fmu="onset.ramp", unit="s", low=0.0, high=1.0e6,
         desc="duration of the raised-cosine ramp from 0 to full wind after t_on; "
@@ -125,7 +131,8 @@ class WindParameters(ParameterSet):
     @classmethod
     def paper_case(cls, **changes: Any) -> "WindParameters":
         """The paper's wind case: 9.35 m/s toward 30 deg, step on at 100 s."""
-        return cls(**{"mean_speed": PAPER_MEAN_SPEED, **changes})
+        return cls(**{"mean_speed": PAPER_MEAN_SPEED, "onset_time": PAPER_ONSET_TIME,
+                      **changes})
 
     KIND = "wind"
 
