@@ -17,6 +17,7 @@
     crane-cosim calibrate SPEC.toml [--workers N] [--scheduler ADDRESS] [--out DIR]
                     [--ssp PATH] [--ssp-out PATH]
     crane-cosim fmu-info FMU
+    crane-cosim ssp --parameter-set NAME -o FILE.ssp [--ssp PATH]
 
 ``crane-cosim run`` alone builds what is missing, runs ``paper-slew-50t``, writes the CSV and
 the PNG plots to ``results/`` and prints a summary beside the paper's numbers. PROFILE is a
@@ -32,13 +33,13 @@ import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
-from . import build, calibrate, ensemble, hil, run
+from . import build, calibrate, ensemble, hil, run, ssp
 from ._common import UsageError
 
 __all__ = ["main", "entry", "UsageError"]
 
 #: the command groups, in the order ``--help`` lists their commands
-GROUPS = (run, build, hil, ensemble, calibrate)
+GROUPS = (run, build, ssp, hil, ensemble, calibrate)
 
 
 def parser() -> argparse.ArgumentParser:
