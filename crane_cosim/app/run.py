@@ -26,6 +26,7 @@ import numpy as np
 from ..engine.execution import Execution, split_name
 from ..engine.manipulators import InputProfiles
 from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
+from ..engine.ranges import check_ranges
 from ..engine.slaves import SlaveError
 from ..engine.system import load_system
 from .profiles import parse_profile
@@ -157,6 +158,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     error = None
     t_wall = time.perf_counter()
     try:
+        check_ranges(system, pset, over)           # before any FMU is instantiated
         ex = Execution.from_ssp(system, step=step, parameter_set=pset, overrides=over,
                                 clock=clock)
     except BaseException:
