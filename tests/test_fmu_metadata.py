@@ -188,7 +188,7 @@ def test_out_of_range_set_exits_2_before_any_fmu_is_instantiated(fmus, tmp_path)
                     "--out", tmp_path, "--no-plots", "--no-progress", check=False)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert lines == ["crane-cosim: crane.payload.mass = -5 kg (--set) is outside its range "
+    assert lines == ["crane-cosim: crane.payload.mass = -5 kg is outside its range "
                      "[1, 1e+07] kg (Crane.fmu min/max)"], r.stderr
     assert "instantiate" not in r.stdout + r.stderr and not list(tmp_path.iterdir())
 
@@ -203,7 +203,8 @@ def test_the_range_check_comes_before_instantiation(fmus, monkeypatch):
     made = []
     monkeypatch.setattr(execution, "FMUSlave", lambda *a, **k: made.append(a))
     for over in ({"crane.payload.mass": -5}, {"wind.mean.speed": 1e3},
-                 {"crane.solver.max_step": 2.0}, {"wind.seed": -1}, {"crane.gravity": math.nan}):
+                 {"crane.solver.max_step": 2.0}, {"wind.seed": -1}, {"crane.gravity": math.nan},
+                 {"crane.rope.length.start": -1.0}):
         with pytest.raises(RangeError) as e:
             run("paper-slew-50t", ssp=fmus["SSP"], overrides=over, out_dir=None,
                 progress=False)

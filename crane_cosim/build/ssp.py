@@ -7,6 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -15,6 +16,9 @@ from .sources import SSP_SOURCE, ssp_parameter_files
 __all__ = ["pack_ssp", "check_ssp", "SSP_NAME"]
 
 SSP_NAME = "CraneWind.ssp"
+
+_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
 
 
 def pack_ssp(out: Path, fmus: dict[str, Path]) -> Path:
@@ -44,7 +48,8 @@ _LIBCOSIM = textwrap.dedent("""
 
 
 def check_ssp(path: Path) -> None:
-    """Schema-validate the SSP, check its names against the FMUs, and load it in libcosim."""
+    """Schema-validate the SSP, check its names against the FMUs (every FMU input and output
+    a connector, every connector unit in ``ssd:Units``), and load it in libcosim."""
     from fmpy import read_model_description
     from fmpy.ssp.ssd import read_ssd
 
@@ -53,9 +58,21 @@ def check_ssp(path: Path) -> None:
     read_ssd(str(path))                                   # validates against the SSP 1.0 XSDs
     system = load_system(path)
     try:
+        ssd = ET.parse(system.root / "SystemStructure.ssd").getroot()
+        units = {u.get("name") for u in ssd.iterfind("ssd:Units/ssc:Unit", _NS)}
+        for c in ssd.iter(f"{{{_NS['ssd']}}}Connector"):
+            for typed in c:
+                if typed.get("unit") and typed.get("unit") not in units:
+                    raise RuntimeError(f"SSP connector {c.get('name')}: unit "
+                                       f"{typed.get('unit')!r} is not in ssd:Units")
         for comp in system.components.values():
             md = read_model_description(str(comp.fmu))
             causality = {v.name: v.causality for v in md.modelVariables}
+            missing = [n for n, c in causality.items()
+                       if c in ("input", "output") and n not in comp.connectors]
+            if missing:
+                raise RuntimeError(f"SSP component {comp.name} does not declare the FMU's "
+                                   f"{missing} as connectors")
             for conn, kind in comp.connectors.items():
                 if causality.get(conn) != kind:
                     raise RuntimeError(f"SSP connector {comp.name}.{conn} ({kind}) is "

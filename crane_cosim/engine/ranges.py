@@ -26,9 +26,10 @@ class RangeError(ValueError):
     """A value outside the ``min``/``max`` its FMU declares (the message is one line)."""
 
 
-def declared_ranges(fmu: str | Path) -> dict[str, tuple[float, float, str]]:
-    """``{variable: (min, max, unit)}`` of every variable of ``fmu`` (a ``.fmu`` zip or an
-    unpacked folder) that declares ``min`` or ``max`` (a missing end is infinite)."""
+def declared_ranges(fmu: str | Path) -> dict[str, tuple[float, float, str, str]]:
+    """``{variable: (min, max, unit, type)}`` of every variable of ``fmu`` (a ``.fmu`` zip or
+    an unpacked folder) that declares ``min`` or ``max`` (a missing end is infinite; type
+    ``"Real"`` or ``"Integer"``)."""
     fmu = Path(fmu)
     if fmu.is_dir():
         xml = (fmu / "modelDescription.xml").read_bytes()
@@ -43,7 +44,7 @@ def declared_ranges(fmu: str | Path) -> dict[str, tuple[float, float, str]]:
                 continue
             out[sv.get("name")] = (-math.inf if lo is None else float(lo),
                                    math.inf if hi is None else float(hi),
-                                   typed.get("unit") or "")
+                                   typed.get("unit") or "", typed.tag)
     return out
 
 
@@ -62,13 +63,13 @@ def check_ranges(system, parameter_set: str | None = None,
     values: dict[tuple[str, str], tuple[object, str]] = {}
     for comp, per in system.parameter_sets.get(key, {}).items():
         for var, v in per.items():
-            values[(comp, var)] = (v, f"parameter set {key}")
+            values[(comp, var)] = (v, f" (parameter set {key})")
     for name, v in (overrides or {}).items():
         try:
             comp, var = split_name(name)
         except ValueError:
             continue
-        values[(comp, var)] = (v, "--set")
+        values[(comp, var)] = (v, "")
     ranges: dict[str, dict] = {}
     for (comp, var), (v, origin) in values.items():
         if comp not in system.components or isinstance(v, bool) \
@@ -78,9 +79,12 @@ def check_ranges(system, parameter_set: str | None = None,
             ranges[comp] = declared_ranges(system.components[comp].fmu)
         if var not in ranges[comp]:
             continue
-        lo, hi, unit = ranges[comp][var]
+        lo, hi, unit, typ = ranges[comp][var]
+        if typ == "Integer" and not (isinstance(v, numbers.Integral)
+                                     and -2**31 <= v < 2**31):
+            continue                                    # the setter names the type problem
         if not (lo <= v <= hi):                         # NaN too
             u = f" {unit}" if unit and unit != "1" else ""
-            raise RangeError(f"{comp}.{var} = {v!r}{u} ({origin}) is outside its range "
+            raise RangeError(f"{comp}.{var} = {v!r}{u}{origin} is outside its range "
                              f"[{_text(lo)}, {_text(hi)}]{u} "
                              f"({system.components[comp].fmu.name} min/max)")
