@@ -171,8 +171,13 @@ def test_default_outputs_are_the_paper_equilibrium(fmus):
     finally:
         s.close()
     w = Slave(fmus["Wind"]).init()
-    try:
-        assert all(v == 0.0 for v in w.out().values())          # no wind until set
+    try:                                    # issue 19: the default is wind from the start
+        assert w.get("head.speed") > 1.0 and w.get("payload.speed") > 1.0
+    finally:
+        w.close()
+    w = Slave(fmus["Wind"]).init(reals={"mean.speed": 0.0})
+    try:                                    # the paper's windless cases
+        assert all(v == 0.0 for v in w.out().values())
     finally:
         w.close()
 
