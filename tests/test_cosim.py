@@ -284,9 +284,14 @@ def test_a_run_refused_at_initialisation_leaves_the_previous_result_intact(fmus,
         progress=False).raise_for_error()
     before = (tmp_path / "paper-slew-50t.csv").read_bytes()
     assert len(read_csv(tmp_path / "paper-slew-50t.csv")["time"]) > 10
+    # outside the declared min/max: refused before any FMU is instantiated (issue 19)
+    with pytest.raises(ValueError, match=r"crane.payload.mass = -1.0 kg is outside its range"):
+        run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
+            progress=False, overrides={"crane.payload.mass": -1.0})
+    # the open end of a range (rope.length.start in (0, 2000]): refused by the FMU
     res = run("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, out_dir=tmp_path,
-              progress=False, overrides={"crane.payload.mass": -1.0})
-    assert not res.ok and "payload.mass" in res.error.message
+              progress=False, overrides={"crane.rope.length.start": 0.0})
+    assert not res.ok and "rope.length.start" in res.error.message
     assert res.csv is None                       # this run recorded nothing ...
     assert (tmp_path / "paper-slew-50t.csv").read_bytes() == before   # ... and broke nothing
     assert not [p for p in tmp_path.iterdir() if ".part-" in p.name]
