@@ -73,7 +73,8 @@ def test_fmu_validates_and_declares_the_contract(fmus, name):
     with zipfile.ZipFile(fmus[name]) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
         names = z.namelist()
-    assert f"binaries/linux64/{name}.so" in names and f"binaries/win64/{name}.dll" in names
+    assert f"binaries/linux64/{name}.so" in names
+    assert {n.split("/")[1] for n in names if n.startswith("binaries/")} == {"linux64"}
     defined = {u.get("name") for u in root.find("UnitDefinitions")}
     svs = root.find("ModelVariables").findall("ScalarVariable")
     by_name = {sv.get("name"): sv for sv in svs}
@@ -170,8 +171,13 @@ def test_default_outputs_are_the_paper_equilibrium(fmus):
     finally:
         s.close()
     w = Slave(fmus["Wind"]).init()
-    try:
-        assert all(v == 0.0 for v in w.out().values())          # no wind until set
+    try:                                    # issue 19: the default is wind from the start
+        assert w.get("head.speed") > 1.0 and w.get("payload.speed") > 1.0
+    finally:
+        w.close()
+    w = Slave(fmus["Wind"]).init(reals={"mean.speed": 0.0})
+    try:                                    # the paper's windless cases
+        assert all(v == 0.0 for v in w.out().values())
     finally:
         w.close()
 

@@ -27,6 +27,7 @@ from ..engine.execution import Execution, split_name
 from ..engine.hints import suggest
 from ..engine.manipulators import InputProfiles
 from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
+from ..engine.ranges import check_ranges
 from ..engine.slaves import SlaveError
 from ..engine.system import load_system
 from .names import Relabel, system_name
@@ -165,6 +166,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     error = None
     t_wall = time.perf_counter()
     try:
+        check_ranges(system, pset, over)           # before any FMU is instantiated
         ex = Execution.from_ssp(system, step=step, parameter_set=pset, overrides=over,
                                 clock=clock)
     except BaseException:
