@@ -105,10 +105,11 @@ def test_gbt3811_pressure():
 
 def test_noise_blocks_are_regenerable_standard_normal_and_distinct():
     k0, k1 = stream_key(1, 0), stream_key(1, 1)
-    a = normal_block(k0, 3)
+    a = np.asarray(normal_block(k0, 3))                     # a list of floats
     assert np.array_equal(a, normal_block(k0, 3))          # regenerable
     assert a.shape == (BLOCK_SIZE,) and np.all(np.isfinite(a))
-    others = [normal_block(k0, 4), normal_block(k1, 3), normal_block(stream_key(2, 0), 3)]
+    others = [np.asarray(normal_block(k0, 4)), np.asarray(normal_block(k1, 3)),
+              np.asarray(normal_block(stream_key(2, 0), 3))]
     big = np.concatenate([a, *others])
     n = big.size
     assert abs(big.mean()) < 4 / math.sqrt(n)

@@ -1,6 +1,8 @@
 """Wind model library: mean wind plus Gauss-Markov turbulence (docs/model.md section 9).
 
-Plain numpy; no FMI import (the FMU slave, :mod:`wind_fmu.wind_slave`, wraps it).  See
+Plain Python (``math``; numpy only inside the array helpers: ``wind_pressure`` of an
+array, ``WindModel.sample``); no FMI import (the FMU slave, :mod:`wind_fmu.wind_slave`,
+wraps it).  See
 :mod:`wind_fmu.model` for frames, signs, units and the modelling rules, and
 :mod:`wind_fmu.parameters` for the parameters with their units, ranges and
 provenance.

@@ -71,14 +71,16 @@ grid point).  A first evaluation, or a jump, further ahead than the memory
 window ``W = min(ceil(40 T_v / dt), 2**22)`` grid points (``T_v`` the longer of
 the two probes') starts the grid afresh: ``Y`` is drawn stationary at grid point
 ``m - W`` (from that point's own normals, as ``Y_0 = xi_0`` at t = 0) and
-propagated exactly to ``m`` block by block, whatever ``t`` is (start times of
-1e9 s take milliseconds).  The result is still a pure function of (seed, t)
-(and the heights); it differs from propagating all the way from t = 0 by the
-OU's forgotten memory ``exp(-W dt / T_v)`` (``e**-40 = 4e-18``, below double
-precision, whenever ``T_v <= 2**22 dt / 40``, 5243 s on the default grid), and in
-the last bits by rounding.  Runs with the same start time and seed are bitwise
-identical as stated above.  Time may not go back before the grid point ``t_m``
-last reached: use :meth:`WindModel.set_state` or :meth:`WindModel.reset`.
+propagated exactly to ``m`` with the same recursion, whatever ``t`` is (W grid
+points: about 0.1 s with the compiled noise, 0.35 s in pure Python, for the
+paper case's W = 112000, at any start time up to 1e9 s).  The result is still a
+pure function of (seed, t) (and the heights); it differs from propagating all
+the way from t = 0 by the OU's forgotten memory ``exp(-W dt / T_v)``
+(``e**-40 = 4e-18``, below double precision, whenever ``T_v <= 2**22 dt / 40``,
+5243 s on the default grid), and in the last bits by rounding.  Runs with the
+same start time and seed are bitwise identical as stated above.  Time may not go
+back before the grid point ``t_m`` last reached: use :meth:`WindModel.set_state`
+or :meth:`WindModel.reset`.
 
 Correlation of the two probes
 =============================
@@ -122,14 +124,15 @@ No FMI import here: the FMU slave (:mod:`wind_fmu.wind_slave`) wraps this module
 from __future__ import annotations
 
 import math
-from typing import Iterable, NamedTuple, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING, Iterable, NamedTuple, Sequence
 
 from crane_cosim_fmi.component import Refusal
 
 from .noise import BLOCK_BITS, STREAM_COMMON, STREAM_PAYLOAD, normal_block, stream_key
 from .parameters import WindParameters
+
+if TYPE_CHECKING:                       # numpy only for the library's array helpers
+    import numpy as np
 
 __all__ = [
     "WindModel",
@@ -226,7 +229,8 @@ def ramp_factor(t: float, onset_time: float, onset_ramp: float) -> float:
 def wind_pressure(speed, air_density: float = GBT3811_AIR_DENSITY):
     """GB/T 3811-2008 wind pressure ``p = 1/2 rho v^2`` [Pa] (paper Eq. 12).
 
-    ``speed`` [m/s] is a float or an array (its sign is irrelevant);
+    ``speed`` [m/s] is a float or an array (its sign is irrelevant; arrays need numpy,
+    imported only then);
     ``air_density`` [kg/m^3] defaults to 1.25 (the code's p = 0.625 v^2).
     The load on a body is then ``P = C p A``.  NaN/inf speeds and a negative or
     non-finite density are refused.
@@ -234,9 +238,12 @@ def wind_pressure(speed, air_density: float = GBT3811_AIR_DENSITY):
     rho = _finite("air density", air_density, "kg/m^3")
     if rho < 0.0:
         raise ValueError(f"air density = {rho!r} kg/m^3 must be >= 0")
-    if np.ndim(speed) == 0:
+    if (isinstance(speed, (int, float, str, bytes)) or not hasattr(speed, "__len__")
+            or getattr(speed, "ndim", None) == 0):
         v = _finite("wind speed", speed, "m/s")
         return 0.5 * rho * v * v
+    import numpy as np
+
     v = np.asarray(speed, dtype=np.float64)
     bad = ~np.isfinite(v)
     if bad.any():
@@ -364,8 +371,7 @@ class WindModel:
     def _noise(self, block: int) -> tuple[list, list]:
         got = self._cache.get(block)
         if got is None:
-            got = (normal_block(self._keys[0], block).tolist(),
-                   normal_block(self._keys[1], block).tolist())
+            got = (normal_block(self._keys[0], block), normal_block(self._keys[1], block))
             if len(self._cache) >= _CACHE_BLOCKS:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[block] = got
@@ -420,8 +426,9 @@ class WindModel:
     def _start_ahead(self, target: int) -> None:
         """Hold ``(Y_target, Y_target+1)`` from a stationary start at grid point
         ``s = target - window`` propagated exactly, a block of normals at a time
-        (the module docstring's "memory window")."""
-        lh, lp, ch, cp = self._lh, self._lp, self._ch, self._cp
+        (the module docstring's "memory window"), point by point with the grid's own
+        recursion."""
+        ph, ch, pp, cp = self._ph, self._ch, self._pp, self._cp
         rho, rc = self._rho, self._rc
         s = target - self._window
         xi, eta = self._noise(s >> BLOCK_BITS)
@@ -435,12 +442,11 @@ class WindModel:
                 b = j >> BLOCK_BITS
                 lo = j & _MASK
                 hi = min(1 << BLOCK_BITS, lo + target + 1 - j)
-                x = normal_block(self._keys[0], b)[lo:hi]
-                e = normal_block(self._keys[1], b)[lo:hi]
-                back = np.arange(hi - lo - 1, -1, -1, dtype=np.float64)
-                yh = math.exp(-lh * (hi - lo)) * yh + ch * float(np.exp(-lh * back) @ x)
-                yp = (math.exp(-lp * (hi - lo)) * yp
-                      + cp * float(np.exp(-lp * back) @ (rho * x + rc * e)))
+                xi, eta = self._noise(b)
+                for m in range(lo, hi):
+                    x = xi[m]
+                    yh = ph * yh + ch * x
+                    yp = pp * yp + cp * (rho * x + rc * eta[m])
                 j += hi - lo
         k = target + 1
         xi, eta = self._noise(k >> BLOCK_BITS)
@@ -502,8 +508,11 @@ class WindModel:
                payload_heights: Sequence[float] | None = None) -> np.ndarray:
         """Advance through increasing ``times``; returns an (N, 6) array of outputs.
 
-        Optional per-time heights are set before each evaluation.
+        Optional per-time heights are set before each evaluation.  A library helper: it
+        imports numpy (the FMU does not call it).
         """
+        import numpy as np
+
         rows = []
         advance, set_heights = self.advance, self.set_heights
         if head_heights is None and payload_heights is None:
