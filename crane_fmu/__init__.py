@@ -1,14 +1,15 @@
 """crane_fmu: the 9-DOF rigid-flexible boom-hoisting model of a lattice-boom crawler crane.
 
-Plain numpy/scipy physics (no FMI import; the FMU slave wraps it). See docs/model.md and the
-module docstrings: :mod:`.parameters` (the parameter set and the ``paper`` preset),
-:mod:`.model` (equations of motion, outputs, energy), :mod:`.equilibrium` (start at rest),
-:mod:`.drives` (prescribed drive motions), :mod:`.integrate` (fixed-step RK4 and the
-monolithic reference).
+Plain-Python physics (no FMI import; the FMU slave wraps it; no numpy on the FMU's path:
+numpy and scipy load only with :mod:`.reference`). See docs/model.md and the module
+docstrings: :mod:`.parameters` (the parameter set and the ``paper`` preset), :mod:`.model`
+(equations of motion, outputs, energy), :mod:`.equilibrium` (start at rest), :mod:`.drives`
+(prescribed drive motions), :mod:`.integrate` (fixed-step RK4), :mod:`.reference` (whole
+fixed-step runs and the monolithic reference).
 """
 
 from .equilibrium import static_equilibrium
-from .integrate import FixedStepRK4, simulate_fixed, simulate_reference
+from .integrate import FixedStepRK4
 from .model import (
     INPUT_NAMES,
     STATE_NAMES,
@@ -27,6 +28,9 @@ from .parameters import PAPER, PRESETS, CraneParameters, ParameterError, paramet
 # The drive profiles (crane_drives) load on first use: an FMU never needs them, and a master
 # that has its own copy of crane_drives must not lend it to the FMUs it runs.
 _DRIVES = ("SmoothRate", "PiecewiseLinearRate", "QuadraticSegment", "Held", "drive_inputs")
+# The whole-run helpers need numpy (and scipy): they load on first use too, so that an FMU,
+# which imports this package, imports no numpy.
+_REFERENCE = ("simulate_fixed", "simulate_reference")
 
 
 def __getattr__(name):
@@ -34,6 +38,10 @@ def __getattr__(name):
         from . import drives
 
         return getattr(drives, name)
+    if name in _REFERENCE:
+        from . import reference
+
+        return getattr(reference, name)
     raise AttributeError(f"module 'crane_fmu' has no attribute {name!r}")
 
 __all__ = [
