@@ -79,6 +79,7 @@ class ParameterInfo:
         and the value), or None."""
         who = self.name if self.fmu_name == self.name else f"{self.name} ({self.fmu_name})"
         label = f"{who} = {value!r}"
+        v: float
         if self.integer:
             if isinstance(value, bool):
                 return f"{label} must be an integer, not a bool"
@@ -113,13 +114,14 @@ class ParameterSet:
 
     #: what the set is of, for messages ("crane", "wind")
     KIND = ""
+    _info_cache: tuple[ParameterInfo, ...]       # per subclass, set by info()
 
     @classmethod
     def info(cls) -> tuple[ParameterInfo, ...]:
         cached = cls.__dict__.get("_info_cache")
         if cached is None:
             cached = tuple(ParameterInfo(name=f.name, default=f.default, **f.metadata)
-                           for f in dataclasses.fields(cls))
+                           for f in dataclasses.fields(cls))  # type: ignore[arg-type]
             cls._info_cache = cached
         return cached
 

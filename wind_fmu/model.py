@@ -244,13 +244,13 @@ def wind_pressure(speed, air_density: float = GBT3811_AIR_DENSITY):
         return 0.5 * rho * v * v
     import numpy as np
 
-    v = np.asarray(speed, dtype=np.float64)
-    bad = ~np.isfinite(v)
+    arr = np.asarray(speed, dtype=np.float64)
+    bad = ~np.isfinite(arr)
     if bad.any():
-        raise ValueError(f"wind speed = {float(v[bad][0])!r} m/s (at index "
+        raise ValueError(f"wind speed = {float(arr[bad][0])!r} m/s (at index "
                          f"{tuple(int(i) for i in np.argwhere(bad)[0])}) is not a "
                          f"finite number")
-    return 0.5 * rho * v * v
+    return 0.5 * rho * arr * arr
 
 
 # ------------------------------------------------------------------------ state
@@ -290,6 +290,16 @@ class WindModel:
     but are slower).  Outputs are in :data:`OUTPUT_NAMES` order and also kept in
     ``model.outputs``.
     """
+
+    # grid state, set by reset() and set_state() (declared for mypy, which type-checks this
+    # module when mypyc compiles wind_fmu.noise for Wind.fmu)
+    _n: int
+    _lo: float
+    _yh0: float
+    _yh1: float
+    _yp0: float
+    _yp1: float
+    _t: float
 
     def __init__(self, params: WindParameters | None = None,
                  head_height: float = DEFAULT_HEAD_HEIGHT,
