@@ -6,7 +6,8 @@ that the FMU bundles beside the sources. Python's import picks an extension modu
 source file of the same name when its ABI tag matches the running interpreter, and falls
 back to the source otherwise, so one FMU serves every host: compiled where it can, pure
 Python elsewhere. Measured: one right-hand side 3.0 -> 0.9 us, one 1 ms crane step
-26 -> 12.5 us, results bitwise identical (tests/test_compiled.py).
+26 -> 12.5 us, results bitwise identical (tests/test_compiled.py). Wind.fmu compiles its noise
+generator (``wind_fmu/noise.py``) the same way.
 
 Why mypyc: it compiles ordinary type-annotated Python (no second source, no numba JIT: no
 run-time compiler, no cache that recompiles when an FMU is unpacked elsewhere, no exit-time
@@ -27,6 +28,9 @@ __all__ = ["COMPILED_MODULES", "compile_modules"]
 #: FMU name -> source files (relative to the staging folder) compiled together
 COMPILED_MODULES = {
     "Crane": ["crane_fmu/model.py", "crane_fmu/integrate.py", "crane_fmu/simulator.py"],
+    # the counter-based noise (Philox4x64-10 on native 64-bit integers, Box-Muller): one
+    # block of 4096 normals 5.4 -> 1.1 ms; keys, raw bits and normals bitwise the source's
+    "Wind": ["wind_fmu/noise.py"],
 }
 
 
