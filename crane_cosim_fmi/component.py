@@ -114,6 +114,7 @@ class ParameterSet:
 
     #: what the set is of, for messages ("crane", "wind")
     KIND = ""
+    _info_cache: tuple[ParameterInfo, ...]       # per subclass, set by info()
 
     @classmethod
     def info(cls) -> tuple[ParameterInfo, ...]:
@@ -121,7 +122,7 @@ class ParameterSet:
         if cached is None:
             cached = tuple(ParameterInfo(name=f.name, default=f.default, **f.metadata)
                            for f in dataclasses.fields(cls))  # type: ignore[arg-type]
-            cls._info_cache = cached  # type: ignore[attr-defined]
+            cls._info_cache = cached
         return cached
 
     def problems(self) -> list[str]:

@@ -39,9 +39,8 @@ def _reraise():
 
 class CraneWind(TableSlave):
     author = "crane-cosim"
-    description = ("The crane (9-DOF rigid-flexible boom-hoisting model of a lattice-boom "
-                   "crawler crane) and its turbulent wind in one FMU, coupled inside as in "
-                   "CraneWind.ssp (fixed-step Jacobi at coupling.step)")
+    description = ("Lattice-boom crawler crane (9-DOF boom hoisting) and its turbulent wind, "
+                   "coupled inside as in CraneWind.ssp")
     version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=300.0, step_size=0.01)
     VARIABLES = VARIABLES

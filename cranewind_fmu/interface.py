@@ -39,9 +39,8 @@ assert [v.name for v in wind.INPUTS] == list(WIND_INPUTS)
 VARIABLES: list[Var] = (
     _prefixed("crane", crane.PARAMETERS) + _prefixed("wind", wind.PARAMETERS)
     + [parameter("coupling.step", COUPLING_STEP_DEFAULT, "s",
-                 "internal coupling step of the crane and the wind (fixed-step Jacobi, as "
-                 "the master couples Crane.fmu and Wind.fmu); a communication step must be "
-                 "a whole multiple of it [range (0, 1] s]")]
+                 "internal fixed-step Jacobi coupling step; a communication step is a whole "
+                 "multiple of it", min=0.0, max=1.0)]
     + _prefixed("crane", _COMMANDS)
     + _prefixed("crane", crane.OUTPUTS) + _prefixed("wind", wind.OUTPUTS))
 VR: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
