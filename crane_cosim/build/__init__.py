@@ -37,61 +37,59 @@ __all__ = ["main", "build_all"]
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
               quiet: bool = False, host_python: bool = False) -> dict[str, Path]:
     """Build the FMUs ``names`` (default all) into ``out``, and the SSP when all are built;
-    returns ``{name: path}`` with ``"SSP"`` for the package. The FMUs are portable (they
-    carry their Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native layer,
-    or a Python without a shared libpython: then with a warning)."""
+    returns ``{name: path}`` with ``"SSP"`` for the package. The FMUs are portable (each
+    carries its own Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native
+    layer, or a Python without a shared libpython: then with a warning). The stages and
+    their times go to stderr (:mod:`.progress`)."""
     from .fmus import build_fmu, check_fmu
     from .native import compile_native
+    from .progress import Progress
+    from .runtime import check_embeddable
     from .sources import FMUS
     from .ssp import check_ssp, pack_ssp
 
-    say = (lambda *a: None) if quiet else print
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise ValueError(f"unknown FMU(s) {unknown}; valid: {list(FMUS)}")
+    whole = set(names) == set(FMUS)
+    progress = Progress(1 + len(names) * (4 + check) + (1 + check) * whole, quiet=quiet)
     out = Path(out)
     built: dict[str, Path] = {}
     with tempfile.TemporaryDirectory(prefix="crane_cosim_native_") as work:
         native = None
-        if stock_binary:
-            say("--stock-binary: the FMUs keep pythonfmu's stock linux64 binary")
-        else:
-            t0 = time.perf_counter()
-            native = compile_native(Path(work))
-            if native is not None:
-                say(f"native FMI layer compiled with {native.compiler} for Python "
-                    f"{sys.version_info.major}.{sys.version_info.minor} in "
-                    f"{time.perf_counter() - t0:.1f} s")
-        runtime = None
-        if native is not None and not host_python:
-            from .runtime import collect_runtime
-
-            t0 = time.perf_counter()
+        with progress.stage("native FMI layer: compile"):
+            if stock_binary:
+                progress.note("--stock-binary: the FMUs keep pythonfmu's stock linux64 binary")
+            else:
+                native = compile_native(Path(work))
+                if native is not None:
+                    progress.note(f"with {native.compiler} for Python "
+                                  f"{sys.version_info.major}.{sys.version_info.minor}")
+        portable = native is not None and not host_python
+        if portable:
             try:
-                runtime = collect_runtime(Path(work) / "runtime")
+                check_embeddable()
             except RuntimeError as e:
                 print(f"WARNING: {e}; the FMUs use the host's Python (as --host-python)",
                       file=sys.stderr)
-            else:
-                say(f"embedded runtime collected (Python {runtime.python}, numpy "
-                    f"{runtime.numpy}, {runtime.size / 1e6:.0f} MB unpacked) in "
-                    f"{time.perf_counter() - t0:.1f} s")
+                portable = False
         elif host_python:
-            say("--host-python: the FMUs use the Python of the process that loads them")
+            progress.note("--host-python: the FMUs use the Python of the process that loads "
+                          "them")
         for name in names:
-            t0 = time.perf_counter()
-            built[name] = path = build_fmu(name, out, native, runtime)
+            built[name] = path = build_fmu(name, out, native, portable, progress)
             if check:
-                check_fmu(path)
-            say(f"{path} built{' and checked' if check else ''} "
-                f"in {time.perf_counter() - t0:.1f} s")
-    if set(built) == set(FMUS):
-        t0 = time.perf_counter()
-        built["SSP"] = ssp = pack_ssp(out, built)
+                with progress.stage(f"{name}.fmu: check (fmpy validation, a step in a fresh "
+                                    "process)"):
+                    check_fmu(path)
+    if whole:
+        with progress.stage("CraneWind.ssp: pack"):
+            built["SSP"] = ssp = pack_ssp(out, built)
         if check:
-            check_ssp(ssp)
-        say(f"{ssp} packed{' and checked' if check else ''} in {time.perf_counter() - t0:.1f} s")
+            with progress.stage("CraneWind.ssp: check"):
+                check_ssp(ssp)
+    progress.done(f"built {', '.join(p.name for p in built.values())} into {out}")
     return built
 
 

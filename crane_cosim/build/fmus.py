@@ -21,55 +21,78 @@ from pathlib import Path
 from .accelerate import COMPILED_MODULES, compile_modules
 from .fmi2_model_description import patch_model_description
 from .native import NativeLayer, install_native
-from .runtime import build_prefixes, shared_library
+from .progress import Progress
+from .runtime import build_prefixes, collect_runtime, discover_modules, shared_library
 from .sources import FMUS, package_dir
 from .zips import rewrite_zip
 
 __all__ = ["build_fmu", "check_fmu"]
 
 
-def build_fmu(name: str, out: Path, native: NativeLayer | None = None, runtime=None) -> Path:
-    """Build and patch one FMU, with the native FMI layer unless ``native`` is None, and the
-    embedded Python runtime ``runtime`` (a :class:`.runtime.Runtime`: a portable FMU) unless
-    that is None (an FMU that uses the host's Python); returns its path."""
+def build_fmu(name: str, out: Path, native: NativeLayer | None = None, portable: bool = False,
+              progress: Progress | None = None) -> Path:
+    """Build and patch one FMU, with the native FMI layer unless ``native`` is None, and
+    (``portable``) its own embedded Python runtime (:mod:`.runtime`: the interpreter and
+    the modules its code is found to import) or else using the host's Python; returns its
+    path. ``progress`` shows the stages (4 per FMU)."""
     from pythonfmu import FmuBuilder
 
     from crane_cosim_fmi.table import UNITS
 
+    progress = progress or Progress(4, quiet=True)
     script_pkg, script, packages, table_module = FMUS[name]
     table = importlib.import_module(table_module).VARIABLES
     with tempfile.TemporaryDirectory() as stage_dir:
         stage = Path(stage_dir)
-        bundled = []
-        for pkg in packages:
-            dst = stage / pkg
-            shutil.copytree(package_dir(pkg), dst,
-                            ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so"))
-            bundled.append(dst)
-        shutil.copy(package_dir(script_pkg) / script, stage / script)
-        mypyc_runtime, warning = compile_modules(stage, COMPILED_MODULES.get(name, []))
-        if warning:
-            print(f"warning: {name}.fmu: {warning}", file=sys.stderr)
-        bundled += mypyc_runtime               # mypyc's shared runtime, at the resources root
-        for so in stage.rglob("*.so"):         # mypyc's: no build path, no debug info
-            so.write_bytes(shared_library(so.read_bytes(), stage, so.name + ".strip",
-                                          build_prefixes()))
-        fmu = Path(FmuBuilder.build_FMU(stage / script, dest=stage / "out",
-                                        project_files=bundled, canGetAndSetFMUstate=True,
-                                        canSerializeFMUstate=True))
-        with zipfile.ZipFile(fmu) as z:
-            md = z.read("modelDescription.xml")
-        md = patch_model_description(md, table, UNITS)
-        rewrite_zip(fmu, {"modelDescription.xml": md})
-        if native is not None:
-            root = ET.fromstring(md)
-            install_native(fmu, root.find("CoSimulation").get("modelIdentifier"),
-                           root.get("guid"), native, runtime)
-        out.mkdir(parents=True, exist_ok=True)
-        target = out / f"{name}.fmu"
-        tmp = target.with_suffix(".fmu.tmp")
-        shutil.copy(fmu, tmp)
-        tmp.replace(target)
+        with progress.stage(f"{name}.fmu: stage the sources, compile the hot path (mypyc)"):
+            bundled = []
+            for pkg in packages:
+                dst = stage / pkg
+                shutil.copytree(package_dir(pkg), dst,
+                                ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so"))
+                bundled.append(dst)
+            shutil.copy(package_dir(script_pkg) / script, stage / script)
+            mypyc_runtime, warning = compile_modules(stage, COMPILED_MODULES.get(name, []))
+            if warning:
+                print(f"warning: {name}.fmu: {warning}", file=sys.stderr)
+            bundled += mypyc_runtime           # mypyc's shared runtime, at the resources root
+            for so in stage.rglob("*.so"):     # mypyc's: no build path, no debug info
+                so.write_bytes(shared_library(so.read_bytes(), stage, so.name + ".strip",
+                                              build_prefixes()))
+        with progress.stage(f"{name}.fmu: pythonfmu, modelDescription.xml"):
+            fmu = Path(FmuBuilder.build_FMU(stage / script, dest=stage / "out",
+                                            project_files=bundled, canGetAndSetFMUstate=True,
+                                            canSerializeFMUstate=True))
+            with zipfile.ZipFile(fmu) as z:
+                md = z.read("modelDescription.xml")
+            md = patch_model_description(md, table, UNITS)
+            rewrite_zip(fmu, {"modelDescription.xml": md})
+        runtime = None
+        root = ET.fromstring(md)
+        model_id = root.find("CoSimulation").get("modelIdentifier")
+        if native is not None and portable:
+            with progress.stage(f"{name}.fmu: find its imports, collect its runtime"):
+                with zipfile.ZipFile(fmu) as z:
+                    z.extractall(stage / "unzipped", [n for n in z.namelist()
+                                                      if n.startswith("resources/")])
+                resources = stage / "unzipped" / "resources"
+                slave_module = (resources / "slavemodule.txt").read_text().strip()
+                found = discover_modules(resources, slave_module, model_id)
+                runtime = collect_runtime(stage / "runtime", found)
+                progress.note(f"{len(found.stdlib)} standard-library modules, "
+                              f"{len(found.dynload)} extension modules, packages "
+                              f"{sorted(found.packages) or 'none'} (numpy {runtime.numpy}); "
+                              f"runtime {runtime.size / 1e6:.1f} MB")
+        else:
+            progress.n += 1                    # (no runtime stage)
+        with progress.stage(f"{name}.fmu: native FMI layer, write"):
+            if native is not None:
+                install_native(fmu, model_id, root.get("guid"), native, runtime)
+            out.mkdir(parents=True, exist_ok=True)
+            target = out / f"{name}.fmu"
+            tmp = target.with_suffix(".fmu.tmp")
+            shutil.copy(fmu, tmp)
+            tmp.replace(target)
     return target
 
 

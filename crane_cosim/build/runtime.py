@@ -6,12 +6,22 @@ Layout (relative to the FMU's ``resources/``)::
     python/lib/libpython3.11.so.1.0           the interpreter (stripped, build prefix erased)
     python/lib/<dep>.so.N                     non-glibc libraries the runtime's extension
                                               modules need (libffi, libz, ...), preloaded
-    python/lib/python311.zip                  the standard library, compiled (.pyc only),
-                                              without tests, idlelib, tkinter, ensurepip, ...
-    python/lib/python3.11/lib-dynload/*.so    the standard library's extension modules
-    python/site-packages/numpy[, numpy.libs]  numpy of the build environment, without tests,
-                                              typing stubs, headers, f2py; with .pyc files
-                                              that are never revalidated (unchecked hash)
+    python/lib/python311.zip                  the standard-library modules the FMU imports,
+                                              compiled (.pyc only)
+    python/lib/python3.11/lib-dynload/*.so    the extension modules among them
+    python/site-packages/<pkg>[, <pkg>.libs]  third-party packages the FMU imports (numpy,
+                                              if its code imports numpy), without tests,
+                                              typing stubs, headers; with .pyc files that
+                                              are never revalidated (unchecked hash)
+
+What an FMU imports is found, not listed (:func:`discover_modules`): its slave is run
+through an FMI life cycle in a fresh, isolated interpreter (``-I -S -X frozen_modules=off``)
+and every module loaded there is recorded: the interpreter's start-up modules, the slave's
+imports and theirs. The same process also imports the standard-library modules named by
+any import statement of the FMU's own code (also those inside functions, on paths the life
+cycle did not take, e.g. error paths) and by the native layer's C sources, with what they
+import in turn. Third-party packages are carried only when the life cycle loaded them (a
+lazy ``scipy`` import of a test helper is not). Each FMU carries its own set.
 
 Nothing in it names the build machine: code objects carry relative file names, and the
 build prefix compiled into libpython is overwritten with NUL bytes (the native layer always
@@ -33,8 +43,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Runtime", "collect_runtime", "RUNTIME_DIR", "glibc_minimum", "STDLIB_EXCLUDED",
-           "shared_library", "build_prefixes"]
+__all__ = ["Runtime", "Found", "discover_modules", "collect_runtime", "RUNTIME_DIR",
+           "glibc_minimum", "STDLIB_EXCLUDED", "shared_library", "build_prefixes"]
 
 #: the runtime's folder inside ``resources/``
 RUNTIME_DIR = "python"
@@ -67,7 +77,7 @@ _GLIBC = re.compile(r"^(libc|libm|libdl|libpthread|librt|libutil|libresolv|libns
 class Runtime:
     """The embedded runtime: ``files`` maps a path under ``resources/`` to its bytes."""
     python: str                      # "3.11"
-    numpy: str
+    numpy: str                       # "none" when the FMU does not import numpy
     files: dict[str, bytes] = field(default_factory=dict)
     record: list[str] = field(default_factory=list)   # lines of crane_cosim_python.cfg
 
@@ -180,52 +190,184 @@ def _pyc(source: bytes, filename: str) -> bytes:
     return bytes(_bx._code_to_timestamp_pyc(code, 0, 0))
 
 
-def _stdlib_zip(stdlib: Path) -> bytes:
-    """The standard library's pure modules, compiled, in a zip (stored: the FMU's own zip
-    compresses it; an uncompressed member imports faster)."""
+#: the FMI life cycle the discovery runs the slave through, in a fresh interpreter (the
+#: calls the native layer makes, fmi2_python.c), then the imports of the standard-library
+#: modules named in ``extra``: argv = resources, module, class, extra (JSON), site dirs
+_TRACE = r"""
+import importlib, json, sys
+resources, module, cls_name, extra = sys.argv[1:5]
+sys.path[:0] = [resources]
+sys.path += sys.argv[5:]
+errors = []
+def attempt(what, f, *a):
+    try:
+        return f(*a)
+    except Exception as e:
+        errors.append(f"{what}: {type(e).__name__}: {e}")
+s = getattr(importlib.import_module(module), cls_name)(
+    instance_name="discovery", resources=resources, visible=False)
+kinds = {}
+for v in s.vars.values():
+    kinds.setdefault(type(v).__name__.lower(), []).append(v.value_reference)
+attempt("setup_experiment", s.setup_experiment, 0.0, None, None)
+attempt("enter_initialization_mode", s.enter_initialization_mode)
+attempt("exit_initialization_mode", s.exit_initialization_mode)
+for k in range(3):
+    attempt("do_step", s.do_step, 0.01 * k, 0.01)
+for kind, vrs in kinds.items():
+    values = attempt("get_" + kind, getattr(s, "get_" + kind), vrs)
+st = attempt("_get_fmu_state", s._get_fmu_state)
+data = attempt("_fmu_state_to_bytes", s._fmu_state_to_bytes, st)
+st = attempt("_fmu_state_from_bytes", s._fmu_state_from_bytes, data)
+attempt("_set_fmu_state", s._set_fmu_state, st)
+attempt("do_step", s.do_step, 0.03, 0.01)
+attempt("terminate", s.terminate)
+traced = len(sys.modules)
+for name in json.loads(extra):
+    if name.split(".")[0] in sys.stdlib_module_names:
+        try:
+            importlib.import_module(name)
+        except Exception:
+            pass
+mods = {n: getattr(m, "__file__", None) for n, m in list(sys.modules.items())}
+print(json.dumps({"modules": mods, "traced": traced, "errors": errors}))
+"""
+
+
+@dataclass
+class Found:
+    """What an FMU's code imports: standard-library files (relative to the standard
+    library folder), extension modules of lib-dynload, third-party top-level packages."""
+    stdlib: set[str] = field(default_factory=set)
+    dynload: set[str] = field(default_factory=set)
+    packages: set[str] = field(default_factory=set)
+    traced: int = 0                  # modules the life cycle loaded
+    errors: list[str] = field(default_factory=list)
+
+
+def _native_imports() -> list[str]:
+    """The modules the native layer imports from C (``PyImport_ImportModule("...")``)."""
+    from .sources import NATIVE_SOURCE
+
+    names: list[str] = []
+    for c in sorted(NATIVE_SOURCE.glob("*.c")):
+        names += re.findall(r'PyImport_ImportModule\("([\w.]+)"\)', c.read_text())
+    return sorted(set(names))
+
+
+def _named_imports(folder: Path) -> list[str]:
+    """Every absolute module name an import statement of a ``.py`` file under ``folder``
+    names (module level or inside functions); ``from a import b`` names ``a`` and ``a.b``."""
+    import ast
+
+    names: set[str] = set()
+    for py in sorted(folder.rglob("*.py")):
+        if RUNTIME_DIR in py.relative_to(folder).parts[:1]:
+            continue
+        try:
+            tree = ast.parse(py.read_bytes(), str(py))
+        except SyntaxError:
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names.add(node.module)
+                names.update(f"{node.module}.{a.name}" for a in node.names if a.name != "*")
+    return sorted(names)
+
+
+def _classify(found: Found, files, stdlib: Path, resources: Path) -> None:
+    """Sort module files into the standard library, lib-dynload and third-party packages;
+    the FMU's own files (under ``resources``) and built-in modules need nothing."""
+    dynload = stdlib / "lib-dynload"
+    sites = [Path(p).resolve() for p in {sysconfig.get_paths()["purelib"],
+                                         sysconfig.get_paths()["platlib"]}]
+    for f in files:
+        if not f:
+            continue
+        f = Path(f).resolve()
+        if f.is_relative_to(resources):
+            continue
+        site = next((s for s in sites if f.is_relative_to(s)), None)
+        if f.parent == dynload:
+            found.dynload.add(f.name)
+        elif site is not None:
+            top = f.relative_to(site).parts[0]
+            found.packages.add(top[:-3] if top.endswith(".py") else top)
+        elif f.is_relative_to(stdlib) and f.suffix == ".py":
+            found.stdlib.add(f.relative_to(stdlib).as_posix())
+
+
+def discover_modules(resources: Path, module: str, cls_name: str) -> Found:
+    """Every module an FMU whose ``resources/`` folder is ``resources`` needs beyond its own
+    files, found in a fresh isolated interpreter: the start-up modules, what an FMI life
+    cycle of its slave ``module.cls_name`` loads, and the standard-library modules its
+    code's import statements and the native layer name, with their imports."""
+    import json
+
+    resources = resources.resolve()
+    stdlib = Path(sysconfig.get_paths()["stdlib"]).resolve()
+    sites = list(dict.fromkeys([sysconfig.get_paths()["purelib"],
+                                sysconfig.get_paths()["platlib"]]))
+    extra = sorted(set(_named_imports(resources)) | set(_native_imports()))
+    r = subprocess.run([sys.executable, "-I", "-S", "-X", "frozen_modules=off", "-c", _TRACE,
+                        str(resources), module, cls_name, json.dumps(extra), *sites],
+                       capture_output=True, text=True, timeout=300, cwd=resources)
+    if r.returncode != 0:
+        raise RuntimeError(f"tracing the imports of {module}.{cls_name} failed:\n"
+                           f"{r.stderr.strip()[-2000:]}")
+    traced = json.loads(r.stdout.strip().splitlines()[-1])
+    found = Found(traced=traced["traced"], errors=traced["errors"])
+    _classify(found, traced["modules"].values(), stdlib, resources)
+    return found
+
+
+def _stdlib_zip(stdlib: Path, files) -> bytes:
+    """The standard library's modules ``files`` (relative paths), compiled, in a zip (stored:
+    the FMU's own zip compresses it; an uncompressed member imports faster)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
-        for p in sorted(stdlib.rglob("*.py")):
-            rel = p.relative_to(stdlib)
-            if rel.parts[0] in STDLIB_EXCLUDED or rel.parts[0].startswith("config-") \
-                    or rel.name.startswith("_sysconfigdata") \
-                    or {"test", "tests", "idle_test"} & set(rel.parts[:-1]):
-                continue
-            name = rel.with_suffix(".pyc").as_posix()
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            z.writestr(info, _pyc(p.read_bytes(), f"<stdlib>/{rel.as_posix()}"))
+        for rel in sorted(files):
+            info = zipfile.ZipInfo(str(Path(rel).with_suffix(".pyc")),
+                                   date_time=(1980, 1, 1, 0, 0, 0))
+            z.writestr(info, _pyc((stdlib / rel).read_bytes(), f"<stdlib>/{rel}"))
     return buf.getvalue()
 
 
-def _numpy_files(work: Path) -> tuple[str, dict[str, bytes], list[Path]]:
-    """numpy's version, its files (``site-packages/...`` -> bytes: sources with unchecked-
-    hash .pyc beside them) and its shared libraries (for the dependency scan)."""
-    import numpy
+def _package_files(name: str) -> tuple[str, dict[str, bytes]]:
+    """A third-party package's version and files (``site-packages/...`` -> bytes: sources
+    with unchecked-hash .pyc beside them, its ``<name>.libs`` folder of shared libraries),
+    without tests, stubs, headers and build tools."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
 
-    pkg = Path(numpy.__file__).resolve().parent
-    site = pkg.parent
+    site = next(Path(p) for p in dict.fromkeys([sysconfig.get_paths()["purelib"],
+                                                sysconfig.get_paths()["platlib"]])
+                if (Path(p) / name).exists() or (Path(p) / f"{name}.py").exists())
+    try:
+        ver = installed(name)
+    except PackageNotFoundError:
+        ver = "?"
     files: dict[str, bytes] = {}
-    libs: list[Path] = []
-    roots = [pkg] + [d for d in (site / "numpy.libs",) if d.is_dir()]
+    roots = [d for d in (site / name, site / f"{name}.libs") if d.is_dir()] or \
+        [site / f"{name}.py"]
     for root in roots:
-        for p in sorted(root.rglob("*")):
+        for p in sorted(root.rglob("*")) if root.is_dir() else [root]:
             rel = p.relative_to(site)
             if not p.is_file() or set(rel.parts[1:-1]) & NUMPY_EXCLUDED_DIRS \
                     or p.name == "conftest.py" or p.name.endswith(NUMPY_EXCLUDED_SUFFIXES) \
                     or re.match(r"_(\w+_tests|simd)\.", p.name):
                 continue
             data = p.read_bytes()
-            key = f"site-packages/{rel.as_posix()}"
-            files[key] = data
+            files[f"site-packages/{rel.as_posix()}"] = data
             if p.suffix == ".py":
                 cache = Path(_bx.cache_from_source(rel.as_posix()))
                 code = compile(data, rel.as_posix(), "exec", dont_inherit=True)
                 files[f"site-packages/{cache.as_posix()}"] = bytes(
                     _bx._code_to_hash_pyc(code, _bx._imp.source_hash(
                         _bx._RAW_MAGIC_NUMBER, data), checked=False))
-            elif ".so" in p.name:
-                libs.append(p)
-    return numpy.__version__, files, libs
+    return ver, files
 
 
 def glibc_minimum(blobs) -> str:
@@ -238,38 +380,57 @@ def glibc_minimum(blobs) -> str:
     return f"{best[0]}.{best[1]}" if best != (0, 0) else ""
 
 
-def collect_runtime(work: Path) -> Runtime:
-    """Collect the embedded runtime from the running Python; raise RuntimeError (naming
-    what is missing) when it cannot be embedded."""
+#: shared libraries already stripped and erased in this process (path -> bytes): the
+#: runtimes of the two FMUs share the interpreter and most extension modules
+_LIBS: dict[str, bytes] = {}
+
+
+def _library(path: Path, work: Path, name: str, prefixes: list[str]) -> bytes:
+    key = str(path)
+    if key not in _LIBS:
+        _LIBS[key] = shared_library(path.read_bytes(), work, name, prefixes)
+    return _LIBS[key]
+
+
+def check_embeddable() -> None:
+    """Raise RuntimeError (naming what is missing) when this Python cannot be embedded."""
+    stdlib = Path(sysconfig.get_paths()["stdlib"])
+    if not (stdlib / "os.py").is_file() or not (stdlib / "lib-dynload").is_dir():
+        raise RuntimeError(f"the build Python's standard library is incomplete "
+                           f"(no {stdlib / 'os.py'} or {stdlib / 'lib-dynload'})")
+    _libpython()
+
+
+def collect_runtime(work: Path, found: Found) -> Runtime:
+    """Collect the embedded runtime of one FMU from the running Python: the interpreter and
+    what ``found`` (:func:`discover_modules`) names; raise RuntimeError (naming what is
+    missing) when it cannot be embedded."""
+    check_embeddable()
     work.mkdir(parents=True, exist_ok=True)
     ver = f"{sys.version_info.major}.{sys.version_info.minor}"
     tag = f"python{ver}"
-    stdlib = Path(sysconfig.get_paths()["stdlib"])
+    stdlib = Path(sysconfig.get_paths()["stdlib"]).resolve()
     dynload = stdlib / "lib-dynload"
-    if not (stdlib / "os.py").is_file() or not dynload.is_dir():
-        raise RuntimeError(f"the build Python's standard library is incomplete "
-                           f"(no {stdlib / 'os.py'} or {dynload})")
     prefixes = build_prefixes()
     lib = f"{RUNTIME_DIR}/lib"
     libpython = _libpython()
     rt_files: dict[str, bytes] = {}
     soname = sysconfig.get_config_var("INSTSONAME") or libpython.name
-    rt_files[f"{lib}/{soname}"] = shared_library(libpython.read_bytes(), work, soname,
-                                                 prefixes)
+    rt_files[f"{lib}/{soname}"] = _library(libpython, work, soname, prefixes)
     rt_files[f"{lib}/python{sys.version_info.major}{sys.version_info.minor}.zip"] = \
-        _stdlib_zip(stdlib)
+        _stdlib_zip(stdlib, found.stdlib)
     scanned = [libpython]
-    for p in sorted(dynload.glob("*.so")):
-        if DYNLOAD_EXCLUDED.match(p.name):
-            continue
-        rt_files[f"{lib}/{tag}/lib-dynload/{p.name}"] = shared_library(
-            p.read_bytes(), work, p.name, prefixes)
+    for name in sorted(found.dynload):
+        p = dynload / name
+        rt_files[f"{lib}/{tag}/lib-dynload/{name}"] = _library(p, work, name, prefixes)
         scanned.append(p)
-    np_version, np_files, np_libs = _numpy_files(work)
-    for k, v in np_files.items():
-        rt_files[f"{RUNTIME_DIR}/{k}"] = v
-    # non-glibc libraries of the interpreter and the standard library's extension modules
-    # (numpy brings its own in numpy.libs, found through its RUNPATH)
+    versions = {}
+    for pkg in sorted(found.packages):
+        versions[pkg], files = _package_files(pkg)
+        for k, v in files.items():
+            rt_files[f"{RUNTIME_DIR}/{k}"] = v
+    # non-glibc libraries of the interpreter and the carried extension modules (numpy
+    # brings its own in numpy.libs, found through its RUNPATH)
     deps: dict[str, str] = {}
     todo = list(scanned)
     while todo:
@@ -278,14 +439,14 @@ def collect_runtime(work: Path) -> Runtime:
                 deps[name] = path
                 todo.append(Path(path))
     for name, path in deps.items():
-        rt_files[f"{lib}/{name}"] = shared_library(Path(path).read_bytes(), work, name,
-                                                   prefixes)
-    del np_libs
+        rt_files[f"{lib}/{name}"] = _library(Path(path), work, name, prefixes)
+    np_version = versions.get("numpy", "none")
     record = [
         "kind=portable",
         f"version={ver}",
         f"python={sys.version.split()[0]}",
         f"numpy={np_version}",
+        *[f"package={k}=={v}" for k, v in versions.items()],
         f"libpython={lib}/{soname}",
         f"stdlib={lib}/python{sys.version_info.major}{sys.version_info.minor}.zip",
         f"stdlib={lib}/{tag}/lib-dynload",

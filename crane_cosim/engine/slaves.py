@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import shutil
-import tempfile
 import weakref
 import zipfile
 import zlib
@@ -103,7 +101,6 @@ class FMUSlave:
         self._n_messages = 0
         self._alive = False
         self._t = 0.0
-        self._dir = tempfile.mkdtemp(prefix=f"crane-cosim-{name}-")
         try:
             self._open(fmu_path, logging)
         except BaseException:
@@ -111,7 +108,7 @@ class FMUSlave:
             raise
 
     def _open(self, fmu_path, logging: bool) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (
             FMU2Slave,
@@ -122,7 +119,7 @@ class FMUSlave:
         from fmpy.logging import addLoggerProxy
 
         try:
-            extract(str(fmu_path), unzipdir=self._dir)
+            self._dir = str(_unpacked(fmu_path))
             self.md = read_model_description(self._dir)
         except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as e:
             raise ValueError(f"{fmu_path}: cannot unpack the FMU ({e})") from None
@@ -302,7 +299,14 @@ class FMUSlave:
             except Exception:  # noqa: BLE001
                 pass
         _BY_ENV.pop(getattr(self, "_env", 0), None)
-        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def _unpacked(fmu_path) -> str:
+    """The folder the FMU ``fmu_path`` runs from: unpacked once per content into the user
+    cache and reused, checked against its manifest on every use (:mod:`.unpack`)."""
+    from .unpack import unpacked_fmu
+
+    return str(unpacked_fmu(fmu_path))
 
 
 class PythonSlave:

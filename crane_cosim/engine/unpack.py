@@ -1,0 +1,115 @@
+"""FMUs unpacked once per content, in the user cache, and reused by every later run.
+
+:func:`unpacked_fmu` returns the folder an FMU is unpacked in:
+``<cache>/unpacked/<sha256 of the FMU file>/`` (``<cache>`` is :func:`cache_root`). The
+folder is made under an exclusive ``flock`` on ``<hash>.lock``, into a temporary folder
+renamed into place, with ``.crane-cosim-manifest.json`` -- every unpacked file's size and
+SHA-256 -- written last. On every use the manifest is checked against the files (sizes,
+then hashes): a folder without a manifest, or with a missing, truncated or altered file, is
+never used; it is unpacked anew. Files an FMU writes into its folder when it runs (bytecode
+caches) are not in the manifest and do not matter.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+__all__ = ["cache_root", "unpacked_fmu", "file_digest", "MANIFEST"]
+
+#: the manifest of an unpacked FMU, written last
+MANIFEST = ".crane-cosim-manifest.json"
+_CHUNK = 1 << 20
+
+
+def cache_root() -> Path:
+    """The user cache: ``$CRANE_COSIM_CACHE`` if set, else ``$XDG_CACHE_HOME/crane-cosim``,
+    else ``~/.cache/crane-cosim``."""
+    env = os.environ.get("CRANE_COSIM_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "crane-cosim"
+
+
+def file_digest(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _valid(folder: Path) -> bool:
+    """Whether ``folder`` holds a complete, undamaged unpack (its manifest's files, each of
+    the recorded size and hash)."""
+    try:
+        entries = json.loads((folder / MANIFEST).read_text())["files"]
+        for rel, (size, _) in entries.items():
+            if os.stat(folder / rel).st_size != size:
+                return False
+        return all(file_digest(folder / rel) == digest for rel, (_, digest) in entries.items())
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def _unpack(fmu: Path, target: Path) -> None:
+    """Unpack ``fmu`` into the new folder ``target`` (modes kept), manifest last."""
+    files = {}
+    with zipfile.ZipFile(fmu) as z:
+        for info in z.infolist():
+            name = info.filename
+            if name.startswith("/") or ".." in Path(name).parts or "\\" in name:
+                raise zipfile.BadZipFile(f"illegal member name {name!r}")
+            if name.endswith("/"):
+                continue
+            dst = target / name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            h = hashlib.sha256()
+            size = 0
+            with z.open(info) as src, open(dst, "wb") as out:
+                while chunk := src.read(_CHUNK):
+                    h.update(chunk)
+                    size += len(chunk)
+                    out.write(chunk)
+            mode = (info.external_attr >> 16) & 0o777
+            if mode:
+                os.chmod(dst, mode | 0o400)
+            files[name] = [size, h.hexdigest()]
+    tmp = target / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps({"fmu": fmu.name, "files": files}, indent=0))
+    tmp.replace(target / MANIFEST)
+
+
+def unpacked_fmu(fmu_path, root: Path | None = None) -> Path:
+    """The folder ``fmu_path`` is unpacked in, keyed by its content (unpacked now if no
+    valid unpack of that content exists). Raises ``zipfile.BadZipFile``/``OSError`` for a
+    file that cannot be unpacked."""
+    fmu = Path(fmu_path)
+    base = (root or cache_root()) / "unpacked"
+    folder = base / file_digest(fmu)[:32]
+    if _valid(folder):
+        return folder
+    base.mkdir(parents=True, exist_ok=True)
+    with open(folder.with_name(folder.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _valid(folder):                        # unpacked by another process meanwhile
+            return folder
+        tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            tmp.mkdir()
+            _unpack(fmu, tmp)
+            if folder.exists():                   # damaged or incomplete: made anew
+                old = folder.with_name(f"{folder.name}.old-{os.getpid()}")
+                folder.rename(old)
+                shutil.rmtree(old, ignore_errors=True)
+            tmp.rename(folder)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return folder
