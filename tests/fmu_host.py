@@ -3,6 +3,7 @@ that records every message, step with integer step counts."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -26,7 +27,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def build_fmus(out: Path) -> dict[str, Path]:
     """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
-    FMUs and the SSP."""
+    FMUs and the SSP. ``$CRANE_COSIM_TEST_FMUS`` names a folder of FMUs built from the same
+    sources to take instead (to rerun a few tests without building)."""
+    names = ("Crane.fmu", "Wind.fmu", "CraneWind.ssp")
+    given = os.environ.get("CRANE_COSIM_TEST_FMUS")
+    if given and all((Path(given) / n).is_file() for n in names):
+        import shutil
+
+        Path(out).mkdir(parents=True, exist_ok=True)
+        for n in names:
+            shutil.copy(Path(given) / n, Path(out) / n)
+        return {"Crane": out / "Crane.fmu", "Wind": out / "Wind.fmu",
+                "SSP": out / "CraneWind.ssp"}
     r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
                        capture_output=True, text=True, timeout=600)
     if r.returncode != 0:

@@ -190,6 +190,10 @@ def _pyc(source: bytes, filename: str) -> bytes:
     return bytes(_bx._code_to_timestamp_pyc(code, 0, 0))
 
 
+#: standard-library packages carried whole: their modules are imported by computed names
+#: (``encodings``: the codec of the host's locale, unknown until the FMU runs there)
+WHOLE_PACKAGES = ("encodings",)
+
 #: the FMI life cycle the discovery runs the slave through, in a fresh interpreter (the
 #: calls the native layer makes, fmi2_python.c), then the imports of the standard-library
 #: modules named in ``extra``: argv = resources, module, class, extra (JSON), site dirs
@@ -320,6 +324,11 @@ def discover_modules(resources: Path, module: str, cls_name: str) -> Found:
     traced = json.loads(r.stdout.strip().splitlines()[-1])
     found = Found(traced=traced["traced"], errors=traced["errors"])
     _classify(found, traced["modules"].values(), stdlib, resources)
+    # packages whose modules are imported by a computed name, whole: the codec of the host's
+    # locale (the file-system encoding at start-up, any text I/O) is looked up by name
+    for pkg in WHOLE_PACKAGES:
+        found.stdlib.update(p.relative_to(stdlib).as_posix()
+                            for p in sorted((stdlib / pkg).rglob("*.py")))
     return found
 
 
