@@ -1,8 +1,15 @@
-"""The package as users get it: a built wheel installed (not editable) into a fresh venv,
-then ``crane-cosim run`` in an empty folder: it builds the FMUs into the user cache (two
-first runs at once build once) and writes its results under ./results."""
+"""The package as users get it: the platform wheel (built once, carrying Crane.fmu,
+Wind.fmu and CraneWind.ssp) installed (not editable) into a fresh venv, then
+``crane-cosim run`` in an empty folder on a machine view without a C compiler or Python
+headers: it builds nothing (the cache holds only the FMUs' unpacked folders, made once per
+content and reused; a damaged one is made anew) and writes its results under ./results.
+
+The wheel is built as CI builds it (``python -m build --wheel``, isolated), or taken from
+``$CRANE_COSIM_TEST_WHEEL`` (a wheel built from the same sources, e.g. CI's ``dist/``)."""
 
 import os
+import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -12,6 +19,25 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+TAG = f"cp{sys.version_info.major}{sys.version_info.minor}"
+
+
+def _hidden_toolchain() -> list[str]:
+    """Paths to hide: the C compilers and this Python's headers."""
+    paths = [shutil.which(c) for c in ("gcc", "cc")]
+    paths += [str(Path(p).resolve()) for p in paths if p]
+    return sorted({p for p in paths if p} | {sysconfig.get_paths()["include"]})
+
+
+def without_toolchain(cmd: list[str], empty: Path) -> list[str]:
+    """``cmd`` run in a mount namespace where gcc, cc and the Python headers are empty."""
+    (empty / "dir").mkdir(exist_ok=True)
+    (empty / "file").write_bytes(b"")
+    binds = " ".join(f"mount --bind {empty / ('dir' if os.path.isdir(p) else 'file')} {p} &&"
+                     for p in _hidden_toolchain())
+    probe = (f"! gcc --version >/dev/null 2>&1 && ! cc --version >/dev/null 2>&1 && "
+             f"test ! -e {sysconfig.get_paths()['include']}/Python.h &&")
+    return ["unshare", "--mount", "sh", "-c", f"{binds} {probe} exec \"$0\" \"$@\"", *cmd]
 
 
 @pytest.fixture(scope="module")
@@ -20,11 +46,15 @@ def installed(tmp_path_factory):
     (reached through a .pth, which adds the folder but runs none of its .pth files, so the
     checkout's editable install stays invisible)."""
     work = tmp_path_factory.mktemp("install")
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
-                        str(work / "dist"), str(ROOT)], capture_output=True, text=True,
-                       timeout=600)
-    assert r.returncode == 0, r.stdout + r.stderr
-    (wheel,) = (work / "dist").glob("crane_cosim-*.whl")
+    given = os.environ.get("CRANE_COSIM_TEST_WHEEL")
+    if given:
+        wheel = Path(given)
+    else:
+        r = subprocess.run([sys.executable, "-m", "build", "-q", "--wheel", "--outdir",
+                            str(work / "dist"), str(ROOT)], capture_output=True, text=True,
+                           timeout=1200)
+        assert r.returncode == 0, r.stdout + r.stderr
+        (wheel,) = (work / "dist").glob("crane_cosim-*.whl")
     venv = work / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True,
                    timeout=120)
@@ -42,10 +72,15 @@ def installed(tmp_path_factory):
     return wheel, venv
 
 
-def test_the_wheel_carries_the_build_inputs(installed):
+def test_the_wheel_is_a_platform_wheel_carrying_the_built_fmus(installed):
     wheel, _ = installed
-    names = set(zipfile.ZipFile(wheel).namelist())
-    for member in ("crane_cosim/_ssp/SystemStructure.ssd",
+    assert re.fullmatch(rf"crane_cosim-[^-]+-{TAG}-{TAG}-manylinux_2_\d+_x86_64\.whl",
+                        wheel.name), wheel.name
+    z = zipfile.ZipFile(wheel)
+    names = set(z.namelist())
+    for member in ("crane_cosim/_fmus/Crane.fmu", "crane_cosim/_fmus/Wind.fmu",
+                   "crane_cosim/_fmus/CraneWind.ssp",
+                   "crane_cosim/_ssp/SystemStructure.ssd",
                    "crane_cosim/_ssp/paper-wind-10t.wind.ssv",
                    "crane_cosim/_ssp/calibrated/paper-fit.crane.ssv",
                    "crane_cosim/build/native/fmi2_loader.c", "crane_cosim/build/native/ccn_api.h",
@@ -54,31 +89,85 @@ def test_the_wheel_carries_the_build_inputs(installed):
                    "crane_cosim/cli/__init__.py", "crane_cosim/engine/execution.py"):
         assert member in names, member
     assert not [n for n in names if n.startswith(("tests/", "bench/"))]
+    meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    requires = [line for line in meta.splitlines() if line.startswith("Requires-Dist:")
+                and "extra ==" not in line]
+    assert not [r for r in requires if re.search(r"\b(mypy|setuptools)\b", r)], requires
 
 
-def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, tmp_path):
+def test_run_without_a_compiler_builds_nothing_and_reuses_its_unpacks(installed, tmp_path):
+    """Two first runs at once, then a third, then one after a cached unpack was damaged."""
     _, venv = installed
     exe = venv / "bin" / "crane-cosim"
-    env = {**os.environ, "CRANE_COSIM_CACHE": str(tmp_path / "cache")}
+    cache = tmp_path / "cache"
+    env = {**os.environ, "CRANE_COSIM_CACHE": str(cache)}
     env.pop("PYTHONPATH", None)
     cwd = tmp_path / "empty"
     cwd.mkdir()
-    procs = [subprocess.Popen([str(exe), "run", "--stop", "5", "--no-progress"], cwd=cwd,
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for _ in range(2)]
-    outs = []
+    run = without_toolchain([str(exe), "run", "--stop", "3", "--no-progress", "--no-plots"],
+                            tmp_path)
+
+    def unpacks():
+        return {d.name: (d / ".crane-cosim-manifest.json").stat().st_mtime_ns
+                for d in (cache / "unpacked").iterdir() if d.is_dir()}
+
+    procs = [subprocess.Popen(run, cwd=cwd, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
     try:
-        for p in procs:
-            outs.append(p.communicate(timeout=600))
+        outs = [p.communicate(timeout=300) for p in procs]
     finally:
         for p in procs:
             p.kill()
     for p, (out, err) in zip(procs, outs):
         assert p.returncode == 0, err
         assert "peak swing, slewing plane" in out          # the summary
-    assert sum("building the FMUs" in err for _, err in outs) == 1    # one build, locked
-    builds = [d for d in (tmp_path / "cache").iterdir() if d.is_dir()]
-    assert len(builds) == 1 and (builds[0] / "CraneWind.ssp").is_file()
+        assert "building" not in err, err
+    assert sorted(p.name for p in cache.iterdir()) == ["unpacked"]   # built nothing
+    first = unpacks()
+    assert len(first) == 2                                # Crane.fmu, Wind.fmu: once each
+    r = subprocess.run(run, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert unpacks() == first                             # reused, not unpacked again
+    # a truncated file in a cached unpack: detected by the manifest and made anew
+    victim = max((cache / "unpacked").glob("*/binaries/linux64/*-python.so"),
+                 key=lambda p: p.stat().st_size)
+    size = victim.stat().st_size
+    with open(victim, "r+b") as f:
+        f.truncate(size // 3)
+    r = subprocess.run(run, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert victim.stat().st_size == size
+    again = unpacks()
+    assert again.keys() == first.keys()
+    assert sum(again[k] != first[k] for k in first) == 1   # that one made anew, only
+    assert (cwd / "results" / "paper-slew-50t.csv").is_file()
+
+
+def test_crane_cosim_build_from_the_wheel_reuses_the_shipped_build(installed, tmp_path):
+    _, venv = installed
+    env = {**os.environ, "CRANE_COSIM_CACHE": str(tmp_path / "cache")}
+    env.pop("PYTHONPATH", None)
+    for _ in range(2):
+        r = subprocess.run(without_toolchain([str(venv / "bin" / "crane-cosim"), "build",
+                                              "--out", str(tmp_path / "out")], tmp_path),
+                           env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert "nothing built" in r.stdout, r.stdout
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "Crane.fmu", "CraneWind.ssp", "Wind.fmu"]
+    assert not (tmp_path / "cache").exists()
+
+
+def test_crane_cosim_run_from_an_empty_folder_keeps_a_held_result_name(installed, tmp_path):
+    _, venv = installed
+    exe = venv / "bin" / "crane-cosim"
+    env = {**os.environ, "CRANE_COSIM_CACHE": str(tmp_path / "cache")}
+    env.pop("PYTHONPATH", None)
+    cwd = tmp_path / "empty"
+    cwd.mkdir()
+    r = subprocess.run([str(exe), "run", "--stop", "3", "--no-progress"], cwd=cwd, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
     assert (cwd / "results" / "paper-slew-50t.csv").is_file()
     assert (cwd / "results" / "paper-slew-50t.png").is_file()
     # a run while another one writes the same result name gets a name of its own
@@ -99,6 +188,7 @@ def test_crane_cosim_run_from_an_empty_folder_two_first_runs_at_once(installed, 
     assert (cwd / "results" / "paper-slew-50t.csv").read_bytes() == before
     # the installed copy ran, not the checkout
     r = subprocess.run([str(venv / "bin" / "python"), "-c",
-                        "import crane_cosim, crane_fmu; print(cosim.__file__, crane_fmu.__file__)"],
+                        "import crane_cosim, crane_fmu; "
+                        "print(crane_cosim.__file__, crane_fmu.__file__)"],
                        capture_output=True, text=True, env=env, cwd=cwd, timeout=60)
     assert r.returncode == 0 and str(ROOT) not in r.stdout, r.stdout + r.stderr

@@ -43,7 +43,9 @@ def compile_modules(stage: Path, modules: list[str]) -> tuple[list[Path], str | 
     except ImportError:
         return [], "mypy (mypyc) is not installed: the FMU runs pure Python (slower)"
     before = set(stage.glob("*.so"))
-    r = subprocess.run([sys.executable, "-m", "mypyc", *modules], cwd=stage,
+    # type errors of the modules they import (not compiled) do not stop the compilation
+    r = subprocess.run([sys.executable, "-m", "mypyc", "--follow-imports=silent", *modules],
+                       cwd=stage,
                        capture_output=True, text=True, timeout=900)
     shutil.rmtree(stage / "build", ignore_errors=True)
     shutil.rmtree(stage / ".mypy_cache", ignore_errors=True)
