@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 import zlib
@@ -134,6 +133,18 @@ def load_system(path: str | Path) -> System:
         raise
 
 
+def _unpacked_ssp(path: Path) -> Path:
+    """The folder the SSP zip ``path`` is read from: unpacked once per content into the user
+    cache (every member's CRC checked as it is unpacked) and reused, checked against its
+    manifest on every use (:mod:`.unpack`)."""
+    from .unpack import unpacked_fmu
+
+    try:
+        return unpacked_fmu(path)
+    except (zipfile.BadZipFile, zlib.error, EOFError) as e:
+        raise ValueError(f"{path}: damaged SSP package ({e})") from None
+
+
 def _load(path: Path, tmp_dirs: list) -> System:
     tmp = None
     if path.is_file():
@@ -146,17 +157,7 @@ def _load(path: Path, tmp_dirs: list) -> System:
         except Exception as e:  # noqa: BLE001 - fmpy raises plain Exceptions for schema errors
             raise ValueError(f"{path}: not a valid SSP 1.0 package "
                              f"({' '.join(str(e).split())[:300]})") from None
-        tmp = tempfile.mkdtemp(prefix="crane-cosim-ssp-")
-        tmp_dirs.append(tmp)
-        try:
-            with zipfile.ZipFile(path) as z:
-                bad = z.testzip()
-                if bad is not None:
-                    raise ValueError(f"{path}: damaged member {bad} (CRC check failed)")
-                z.extractall(tmp)
-        except (zipfile.BadZipFile, zlib.error, EOFError) as e:
-            raise ValueError(f"{path}: damaged SSP package ({e})") from None
-        root = Path(tmp)
+        root = _unpacked_ssp(path)
     else:
         root = path
     ssd_file = root / "SystemStructure.ssd"
