@@ -22,7 +22,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import Distribution, setup
 from setuptools.command.build_py import build_py
 
 try:
@@ -80,6 +80,14 @@ def _glibc_floor(folder: Path) -> str:
     return floor.replace(".", "_")
 
 
+class BinaryDistribution(Distribution):
+    """A distribution with platform-specific contents (the FMUs' binaries): installed to
+    platlib, so the wheel's root holds the packages."""
+
+    def has_ext_modules(self):
+        return WITH_FMUS
+
+
 class BdistWheel(bdist_wheel):
     def finalize_options(self):
         super().finalize_options()
@@ -97,4 +105,4 @@ class BdistWheel(bdist_wheel):
         return impl, abi, plat
 
 
-setup(cmdclass={"build_py": BuildPy, "bdist_wheel": BdistWheel})
+setup(distclass=BinaryDistribution, cmdclass={"build_py": BuildPy, "bdist_wheel": BdistWheel})
