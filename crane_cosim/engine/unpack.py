@@ -43,7 +43,16 @@ def _hash():
     return hashlib.blake2b(digest_size=20)
 
 
+#: files this process found intact in a checked unpack: path -> (size, mtime_ns, digest);
+#: an FMU inside an unpacked SSP is then keyed without hashing it a second time
+_CHECKED: dict[str, tuple[int, int, str]] = {}
+
+
 def file_digest(path) -> str:
+    st = os.stat(path)
+    known = _CHECKED.get(os.path.abspath(path))
+    if known and known[:2] == (st.st_size, st.st_mtime_ns):
+        return known[2]
     h = _hash()
     with open(path, "rb") as f:
         while chunk := f.read(_CHUNK):
@@ -56,10 +65,18 @@ def _valid(folder: Path) -> bool:
     the recorded size and hash)."""
     try:
         entries = json.loads((folder / MANIFEST).read_text())["files"]
+        stats = {}
         for rel, (size, _) in entries.items():
-            if os.stat(folder / rel).st_size != size:
+            stats[rel] = st = os.stat(folder / rel)
+            if st.st_size != size:
                 return False
-        return all(file_digest(folder / rel) == digest for rel, (_, digest) in entries.items())
+        for rel, (size, digest) in entries.items():
+            path = os.path.abspath(folder / rel)
+            _CHECKED.pop(path, None)
+            if file_digest(path) != digest:
+                return False
+            _CHECKED[path] = (size, stats[rel].st_mtime_ns, digest)
+        return True
     except (OSError, ValueError, KeyError, TypeError):
         return False
 
