@@ -105,7 +105,7 @@ def wheel_route(wheel: Path) -> None:
                               check=True).stdout.strip()
         Path(site, "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
         subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
-                        "--no-deps", str(wheel)], check=True)
+                        "--no-deps", "--ignore-installed", str(wheel)], check=True)
         t1 = time.perf_counter()
         cwd = work / "empty"
         cwd.mkdir()

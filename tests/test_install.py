@@ -65,10 +65,15 @@ def installed(tmp_path_factory):
     deps = sysconfig.get_paths()["purelib"]
     Path(site, "test-deps.pth").write_text(deps + "\n")
     r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
-                        "--no-deps", str(wheel)], capture_output=True, text=True, timeout=300)
+                        "--no-deps", "--ignore-installed", str(wheel)],
+                       capture_output=True, text=True, timeout=300)
     if r.returncode != 0 and "no such option: --python" in r.stderr:
         pytest.skip("this pip cannot install into another interpreter")
     assert r.returncode == 0, r.stdout + r.stderr
+    # (--ignore-installed: the test venv may hold an editable install of the same version,
+    # which the .pth makes visible; pip must install the wheel anyway, and touch nothing
+    # of the test venv)
+    assert (venv / "bin" / "crane-cosim").is_file(), r.stdout + r.stderr
     return wheel, venv
 
 

@@ -18,6 +18,7 @@ class Progress:
         self.total, self.quiet = total, quiet
         self.stream = stream or sys.stderr
         self.n = 0
+        self._open = False
         self.t0 = time.perf_counter()
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
@@ -30,19 +31,24 @@ class Progress:
     def stage(self, label: str):
         self.n += 1
         head = f"[{self.n}/{self.total}] {label}"
+        self._open = self.tty
         if self.tty:
             self._write(f"{head} ...")
         t = time.perf_counter()
         try:
             yield
         except BaseException:
-            self._write(("\r" if self.tty else "") + f"{head} ... failed\n")
+            self._write(("\r" if self._open else "") + f"{head} ... failed\n")
+            self._open = False
             raise
         dt = time.perf_counter() - t
-        self._write(("\r" if self.tty else "") + f"{head} ... {dt:.1f} s\n")
+        self._write(("\r" if self._open else "") + f"{head} ... {dt:.1f} s\n")
+        self._open = False
 
     def note(self, text: str) -> None:
-        self._write(f"      {text}\n")
+        """A line of detail (on a terminal, it ends the running stage's line first)."""
+        self._write(("\n" if self._open else "") + f"      {text}\n")
+        self._open = False
 
     def done(self, text: str) -> None:
         self._write(f"{text} in {time.perf_counter() - self.t0:.1f} s\n")
