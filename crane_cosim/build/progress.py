@@ -18,7 +18,8 @@ class Progress:
         self.total, self.quiet = total, quiet
         self.stream = stream or sys.stderr
         self.n = 0
-        self._open = False
+        self._open, self._in = False, False
+        self._notes: list[str] = []
         self.t0 = time.perf_counter()
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
@@ -31,7 +32,7 @@ class Progress:
     def stage(self, label: str):
         self.n += 1
         head = f"[{self.n}/{self.total}] {label}"
-        self._open = self.tty
+        self._open, self._notes, self._in = self.tty, [], True
         if self.tty:
             self._write(f"{head} ...")
         t = time.perf_counter()
@@ -42,11 +43,15 @@ class Progress:
             self._open = False
             raise
         dt = time.perf_counter() - t
-        self._write(("\r" if self._open else "") + f"{head} ... {dt:.1f} s\n")
-        self._open = False
+        self._write(("\r" if self._open else "") + f"{head} ... {dt:.1f} s\n"
+                    + "".join(self._notes))
+        self._open, self._notes, self._in = False, [], False
 
     def note(self, text: str) -> None:
-        """A line of detail (on a terminal, it ends the running stage's line first)."""
+        """A line of detail, shown under the running stage's line."""
+        if self._in and not self.tty:
+            self._notes.append(f"      {text}\n")
+            return
         self._write(("\n" if self._open else "") + f"      {text}\n")
         self._open = False
 
