@@ -123,6 +123,41 @@ def wheel_route(wheel: Path) -> None:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def clone_route() -> None:
+    """``git clone`` this checkout, ``pip install -e .`` (build isolation: the build
+    requirements come from the package index or pip's cache; third-party run-time packages
+    through a .pth to this environment) and ``crane-cosim run`` (which builds the FMUs into
+    a fresh cache): the time to the first result."""
+    work = Path(tempfile.mkdtemp(prefix="crane-cosim-bench-clone-"))
+    try:
+        t0 = time.perf_counter()
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(work / "src")], check=True)
+        venv = work / "venv"
+        subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+        py = venv / "bin" / "python"
+        site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()"
+                               "['purelib'])"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+        Path(site, "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+        subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
+                        "--no-deps", "--ignore-installed", "-e", str(work / "src")],
+                       check=True)
+        t1 = time.perf_counter()
+        cwd = work / "empty"
+        cwd.mkdir()
+        env = {**os.environ, "CRANE_COSIM_CACHE": str(work / "cache")}
+        env.pop("PYTHONPATH", None)
+        r = subprocess.run([str(venv / "bin" / "crane-cosim"), "run", "--no-progress"],
+                           cwd=cwd, env=env, capture_output=True, text=True, timeout=1800)
+        t2 = time.perf_counter()
+        stages = [line for line in r.stderr.splitlines() if line.startswith("[")]
+        print("\n".join(f"    {line}" for line in stages))
+        print(f"  clone + pip install -e . {t1 - t0:.1f} s + first run (builds) {t2 - t1:.1f} s"
+              f" = {t2 - t0:.1f} s (exit {r.returncode})   (target <= 120 s)")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--build", type=Path, help="a build folder (Crane.fmu, Wind.fmu, SSP)")
@@ -131,6 +166,8 @@ def main(argv=None) -> int:
                     help="the checkout whose master runs --compare (e.g. /work/main: today's "
                          "master, which unpacks every FMU per run)")
     ap.add_argument("--wheel", type=Path, help="the platform wheel")
+    ap.add_argument("--clone", action="store_true",
+                    help="also time clone + pip install -e . + the first crane-cosim run")
     ap.add_argument("--runs", type=int, default=4)
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)
@@ -147,6 +184,10 @@ def main(argv=None) -> int:
         print(f"{label}: {folder} (master of {code})")
         sizes(folder)
         start_and_step(folder, a.runs, a.steps, code)
+        print(f"  [{load()}]")
+    if a.clone:
+        print("checkout route: clone, pip install -e ., crane-cosim run")
+        clone_route()
         print(f"  [{load()}]")
     if a.wheel:
         print(f"wheel route: {a.wheel.name}")
