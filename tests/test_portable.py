@@ -144,7 +144,9 @@ def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unz, name
         names = set(z.namelist())
     assert rec["kind"] == ["portable"] and rec["version"] == [PY]
     assert rec["python"] == [sys.version.split()[0]]
-    assert rec["numpy"] == [numpy.__version__]
+    # numpy only if the FMU's code is found to import it (the lean FMUs do not)
+    carries = "resources/python/site-packages/numpy/__init__.py" in names
+    assert rec["numpy"] == [numpy.__version__ if carries else "none"]
     assert rec["guid"] == [unz[name].md.guid]
     for key in ("libpython", "home", "stdlib", "site", "preload"):
         for v in rec.get(key, []):
@@ -152,7 +154,6 @@ def test_the_record_names_the_embedded_runtime_by_relative_paths(fmus, unz, name
             assert (unz[name].dir / "resources" / v).exists(), (key, v)
     for suffix in (".so", "-python.so", "-embed.so", "-worker"):
         assert f"binaries/linux64/{name}{suffix}" in names
-    assert any(n.startswith("resources/python/site-packages/numpy/") for n in names)
     assert not any("/tests/" in n or "idlelib" in n or "tkinter" in n for n in names)
     assert (unz[name].dir / "resources/python/lib" / f"python{PY.replace('.', '')}.zip"
             ).is_file()
@@ -170,7 +171,9 @@ def test_fmu_info_prints_runtime_versions_sizes_glibc_and_mode(fmus):
     info = dict(line.split(None, 1) for line in r.stdout.splitlines())
     assert info["runtime:"] == "portable"
     assert info["python:"].startswith(sys.version.split()[0])
-    assert info["numpy:"].startswith(numpy.__version__)
+    with zipfile.ZipFile(fmus["Crane"]) as z:
+        carries = "resources/python/site-packages/numpy/__init__.py" in z.namelist()
+    assert info["numpy:"].startswith(numpy.__version__ if carries else "none")
     assert re.match(r"\d+\.\d MB zipped, \d+\.\d MB unpacked \(runtime", info["size:"])
     with zipfile.ZipFile(fmus["Crane"]) as z:
         want = glibc_minimum(z.read(n) for n in z.namelist()
@@ -358,8 +361,9 @@ _NUMPY_PROBE = textwrap.dedent("""
         assert lib.fmi2DoStep(c, ctypes.c_double(k * 0.01), ctypes.c_double(0.01), 1) == 0, logs
     vr, m, v = reals([(o, 0.0) for o in outs])
     assert lib.fmi2GetReal(c, vr, m, v) == 0
-    import numpy
-    print(json.dumps({"numpy_before": before, "numpy": numpy.__file__, "last": sys.path[-1],
+    numpy = sys.modules.get("numpy")      # (an FMU that carries no numpy imports none)
+    print(json.dumps({"numpy_before": before, "numpy": numpy and numpy.__file__,
+                      "last": sys.path[-1],
                       "values": list(v), "errors": [m for s, m in logs if s >= 2]}))
     lib.fmi2Terminate(c); lib.fmi2FreeInstance(c)
 """)
@@ -391,9 +395,13 @@ def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(chost, 
     u = unz[name]
     _, ref = c_run(chost, u, name, n=200)
     site = str(u.dir / "resources" / "python" / "site-packages")
+    carries = (Path(site) / "numpy").is_dir()
     own = _probe([sys.executable, "-I"], u, name)
     assert own["errors"] == [] and own["last"] != site     # nothing of the FMU's added
-    assert Path(own["numpy"]).is_relative_to(Path(np.__file__).parents[1]), own["numpy"]
+    if carries:
+        assert Path(own["numpy"]).is_relative_to(Path(np.__file__).parents[1]), own["numpy"]
+    else:                                                  # a lean FMU: no numpy at all
+        assert own["numpy"] is None, own["numpy"]
     assert own["values"] == ref
     base = Path(sys.base_prefix) / "bin" / f"python{PY}"
     r = subprocess.run([str(base), "-I", "-S", "-c", "import numpy"], capture_output=True,
@@ -402,7 +410,10 @@ def test_same_version_python_host_uses_its_own_numpy_first_else_the_fmus(chost, 
         pytest.skip(f"{base} -I -S has a numpy of its own")
     bare = _probe([str(base), "-I", "-S"], u, name)
     assert bare["errors"] == [] and not bare["numpy_before"]
-    assert Path(bare["numpy"]).is_relative_to(site), bare["numpy"]
+    if carries:
+        assert Path(bare["numpy"]).is_relative_to(site), bare["numpy"]
+    else:
+        assert bare["numpy"] is None, bare["numpy"]
     assert bare["values"] == ref
 
 

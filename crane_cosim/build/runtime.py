@@ -502,7 +502,8 @@ def fmu_info(path) -> dict[str, str]:
     ver = one("version", "?")
     if kind == "portable":
         python = f"{one('python', ver)} (embedded)"
-        numpy = f"{one('numpy', '?')} (embedded; a Python {ver} host's own numpy comes first)"
+        numpy = (f"{one('numpy', '?')} (embedded; a Python {ver} host's own numpy comes first)"
+                 if one("numpy", "?") != "none" else "none (the FMU's code imports no numpy)")
         mode = (f"in process in a C host (embedded runtime) and in a Python {ver} host (its "
                 f"interpreter); out of process (a worker running the embedded runtime) in "
                 f"any other Python")
