@@ -459,7 +459,8 @@ def collect_runtime(work: Path, found: Found) -> Runtime:
         f"libpython={lib}/{soname}",
         f"stdlib={lib}/python{sys.version_info.major}{sys.version_info.minor}.zip",
         f"stdlib={lib}/{tag}/lib-dynload",
-        f"site={RUNTIME_DIR}/site-packages",
+        # (a site folder only when packages are carried: the loader checks every path)
+        *([f"site={RUNTIME_DIR}/site-packages"] if versions else []),
         f"home={RUNTIME_DIR}",
         # leaves first: a library is loaded after those it needs
         *[f"preload={lib}/{n}" for n in reversed(list(deps))],
