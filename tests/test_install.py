@@ -129,7 +129,7 @@ def test_run_without_a_compiler_builds_nothing_and_reuses_its_unpacks(installed,
         assert "building" not in err, err
     assert sorted(p.name for p in cache.iterdir()) == ["unpacked"]   # built nothing
     first = unpacks()
-    assert len(first) == 2                                # Crane.fmu, Wind.fmu: once each
+    assert len(first) == 3                 # the SSP, Crane.fmu, Wind.fmu: each unpacked once
     r = subprocess.run(run, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert unpacks() == first                             # reused, not unpacked again
