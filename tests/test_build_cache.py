@@ -20,7 +20,8 @@ def test_crane_cosim_build_twice_the_second_reuses(tmp_path):
     assert first.returncode == 0, first.stderr
     assert first.stdout.startswith("built "), first.stdout
     assert "[1/" in first.stderr and "native FMI layer" in first.stderr   # the stages
-    (key,) = [d for d in (tmp_path / "cache").iterdir() if d.is_dir()]
+    (key,) = [d for d in (tmp_path / "cache").iterdir()      # (beside it: the unpacks the
+              if d.is_dir() and d.name != "unpacked"]       # SSP check ran from)
     stamp = (key / "CraneWind.ssp").stat().st_mtime_ns
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert second.returncode == 0, second.stderr
