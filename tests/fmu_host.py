@@ -5,6 +5,7 @@ another test module: what two of them share is here."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import subprocess
@@ -36,8 +37,6 @@ def build_fmus(out: Path) -> dict[str, Path]:
     """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
     FMUs and the SSP. ``CRANE_COSIM_TEST_BUILD=DIR`` takes an existing build in DIR instead
     (for a developer's quick re-runs; never set in CI)."""
-    import os
-
     prebuilt = os.environ.get("CRANE_COSIM_TEST_BUILD")
     if prebuilt:
         out = Path(prebuilt).resolve()
