@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import Interrupts, UsageError, faults_and_checkpoints, holds_scenario
+from ._common import Interrupts, UsageError, faults_and_checkpoints, holds_scenario, value
 
 
 def _cmd_run(a) -> int:
@@ -18,10 +18,10 @@ def _cmd_run(a) -> int:
 
     overrides = {}
     for item in a.set or []:
-        name, eq, value = item.partition("=")
+        name, eq, text = item.partition("=")
         if not eq or "." not in name:
             raise UsageError(f"--set {item!r}: expected component.variable=value")
-        overrides[name.strip()] = value(value)
+        overrides[name.strip()] = value(text)
     drives = {k: v for k, v in (("slew.rate.cmd", a.slew), ("luff.rate.cmd", a.luff),
                                 ("hoist.rate.cmd", a.hoist)) if v is not None}
     scenario = a.scenario
