@@ -2,19 +2,39 @@
 
 * :mod:`.system` -- an SSP package read (components, connections, parameter sets);
 * :mod:`.slaves` -- one slave protocol, an FMU implementation (fmpy) and a Python one;
-* :mod:`.algorithm` -- the fixed-step Jacobi data flow;
-* :mod:`.manipulators` -- sources, input filters and output filters of values;
+* :mod:`.algorithm` -- the algorithm protocol and the fixed-step Jacobi data flow;
+* :mod:`.manipulators` -- the capabilities (sources, input and output filters, state) as
+  protocols, and drive profiles;
 * :mod:`.observers` -- CSV streaming, memory, progress;
 * :mod:`.execution` -- :class:`Execution`, the object that owns a running system.
 """
 
-from .execution import Execution, ExecutionState, split_name
-from .manipulators import InputProfiles, Manipulator
-from .observers import CsvRecorder, MemoryRecorder, Observer, Progress, read_csv
+from .algorithm import Algorithm, FixedStepJacobi
+from .execution import Clock, Execution, ExecutionState, split_name
+from .manipulators import (
+    Identified,
+    InputFilter,
+    InputProfiles,
+    Manipulator,
+    OutputFilter,
+    Source,
+    Stateful,
+    capabilities,
+)
+from .observers import (
+    CsvRecorder,
+    MemoryRecorder,
+    Observer,
+    Progress,
+    RestoreListener,
+    read_csv,
+)
 from .slaves import FMUSlave, PythonSlave, Slave, SlaveError
-from .system import Component, Connection, System, load_system
+from .system import Component, Connection, System, Variable, load_system
 
-__all__ = ["Execution", "ExecutionState", "split_name", "InputProfiles", "Manipulator",
-           "CsvRecorder", "MemoryRecorder", "Observer", "Progress", "read_csv", "FMUSlave",
-           "PythonSlave", "Slave", "SlaveError", "Component", "Connection", "System",
-           "load_system"]
+__all__ = ["Execution", "ExecutionState", "Clock", "split_name", "Algorithm",
+           "FixedStepJacobi", "InputProfiles", "Manipulator", "Source", "InputFilter",
+           "OutputFilter", "Stateful", "Identified", "capabilities", "CsvRecorder",
+           "MemoryRecorder", "Observer", "RestoreListener", "Progress", "read_csv",
+           "FMUSlave", "PythonSlave", "Slave", "SlaveError", "Component", "Connection",
+           "System", "Variable", "load_system"]

@@ -26,11 +26,46 @@ feeds a connection, one ``get_reals``: the fewest FMI calls the data flow allows
 
 from __future__ import annotations
 
-from .manipulators import Manipulator
-from .observers import Observer
+from typing import Protocol, Sequence, runtime_checkable
+
+from .manipulators import capabilities
+from .observers import Observer, RestoreListener
 from .slaves import Slave
 
-__all__ = ["FixedStepJacobi"]
+__all__ = ["Algorithm", "FixedStepJacobi"]
+
+
+@runtime_checkable
+class Algorithm(Protocol):
+    """What :class:`~.execution.Execution` drives (after libcosim's ``algorithm``): made for
+    the execution's slaves and connections, it owns the data flow and the step count.
+    :class:`FixedStepJacobi` is the one the engine has; an execution takes any object of
+    this shape (``Execution(..., algorithm=...)``).
+
+    Attributes: ``h`` (communication step, s), ``t0`` (start time, s), ``k`` (steps taken),
+    ``time`` (``t0 + k h``), ``connections`` and ``manipulators`` (as added)."""
+
+    h: float
+    t0: float
+    k: int
+    connections: list
+    manipulators: list
+
+    @property
+    def time(self) -> float: ...
+    def add_manipulator(self, m) -> None: ...
+    def add_observer(self, obs: Observer, columns: Sequence[tuple[str, str]],
+                     every: int = 1) -> None: ...
+    def initialize(self, parameters: dict | None = None, observe: bool = True) -> None:
+        """Set up and initialise the slaves; ``observe``: start the observers and give them
+        the first sample (False: they start at :meth:`restored`)."""
+    def step(self) -> float: ...
+    def get_state(self) -> dict: ...
+    def set_state(self, state: dict) -> None: ...
+    def restored(self, t: float) -> None:
+        """The state was set to time ``t``: start observers not yet started; tell those that
+        listen (:class:`~.observers.RestoreListener`)."""
+    def finish(self) -> None: ...
 
 
 class FixedStepJacobi:
@@ -46,15 +81,19 @@ class FixedStepJacobi:
         self.t0 = float(start_time)
         self.init_iterations = init_iterations
         self.manipulators: list = []
+        self._caps: list[frozenset] = []
+        self._started = False
         self.observers: list[tuple[Observer, int, list[tuple[str, str]]]] = []
         self._obs: list = []
         self._planned = False
         self.k = 0
 
     # -- set-up -------------------------------------------------------------------------
-    def add_manipulator(self, m: Manipulator) -> None:
+    def add_manipulator(self, m) -> None:
+        """Add a manipulator (its capabilities are checked now: ``TypeError``)."""
         if self._planned:
             raise RuntimeError("manipulators are added before initialization")
+        self._caps.append(capabilities(m))
         self.manipulators.append(m)
 
     def add_observer(self, obs: Observer, columns: list[tuple[str, str]], every: int = 1):
@@ -82,8 +121,8 @@ class FixedStepJacobi:
                 raise ValueError(f"{c.target}.{c.input} is connected more than once")
             self._in_names[c.target].append(c.input)
         self._man_slots = []
-        for m in self.manipulators:
-            if not hasattr(m, "inputs"):
+        for m, caps in zip(self.manipulators, self._caps):
+            if "source" not in caps:
                 continue
             slots = []
             for s, v in m.inputs():
@@ -100,8 +139,8 @@ class FixedStepJacobi:
         # input filters: on inputs that have a source (connection or manipulator) or on
         # inputs of their own (written only by the filter, starting from 0.0)
         self._in_filters = []
-        for m in self.manipulators:
-            if not hasattr(m, "input_filters"):
+        for m, caps in zip(self.manipulators, self._caps):
+            if "input_filter" not in caps:
                 continue
             slots = []
             for s, v in m.input_filters():
@@ -117,8 +156,8 @@ class FixedStepJacobi:
         self._out_filters = []
         self._ofilt_index: dict[tuple[str, str], int] = {}
         by_slave: dict[str, list[str]] = {}
-        for m in self.manipulators:
-            if not hasattr(m, "output_filters"):
+        for m, caps in zip(self.manipulators, self._caps):
+            if "output_filter" not in caps:
                 continue
             idx = []
             for s, v in m.output_filters():
@@ -222,8 +261,11 @@ class FixedStepJacobi:
                 rows[key] = row
             obs.sample(t, row)
 
-    def initialize(self, parameters: dict[str, dict] | None = None) -> None:
-        """Set up, set ``parameters`` ({slave: {variable: value}}), propagate, initialise."""
+    def initialize(self, parameters: dict[str, dict] | None = None,
+                   observe: bool = True) -> None:
+        """Set up, set ``parameters`` ({slave: {variable: value}}), propagate, initialise;
+        ``observe``: start the observers and give them the start time's sample (False:
+        they start at :meth:`restored`, a run resumed from a saved state)."""
         parameters = parameters or {}
         unknown = sorted(set(parameters) - set(self.slaves))
         if unknown:
@@ -246,9 +288,24 @@ class FixedStepJacobi:
         self._filter_outputs(self.t0)
         self._transfer()
         self.k = 0
+        if observe:
+            self._start_observers()
+            self._observe(self.t0)
+
+    def _start_observers(self):
+        self._started = True
         for obs, _, _, cols in self._obs:
             obs.start(cols)
-        self._observe(self.t0)
+
+    def restored(self, t: float) -> None:
+        """The state was set to time ``t`` (:meth:`set_state`): observers not yet started
+        start (no sample: the next is the next step's), every
+        :class:`~.observers.RestoreListener` hears ``restored(t)``."""
+        if not self._started:
+            self._start_observers()
+        for obs, _, _, _ in self._obs:
+            if isinstance(obs, RestoreListener):
+                obs.restored(t)
 
     # -- stepping -----------------------------------------------------------------------
     def step(self) -> float:
@@ -264,6 +321,8 @@ class FixedStepJacobi:
             self._filter_outputs(t1)
         self._transfer()
         self.k += 1
+        if not self._started:                 # initialised with observe=False, not restored
+            self._start_observers()
         self._observe(t1)
         return t1
 

@@ -36,6 +36,8 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from .manipulators import Identified
+
 __all__ = ["CheckpointError", "Checkpoint", "execution_identity", "write_checkpoint",
            "read_checkpoint", "check_identity", "restore_checkpoint", "FORMAT", "VERSION",
            "file_sha256"]
@@ -66,7 +68,7 @@ def _plain(v):
 
 
 def _manipulator_identity(m) -> object:
-    if hasattr(m, "identity"):
+    if isinstance(m, Identified):
         return m.identity()
     return type(m).__name__
 
@@ -87,7 +89,7 @@ def execution_identity(ex) -> dict:
     ident = {"components": comps, "step": ex.step_size, "start_time": ex.start_time,
              "parameters": params,
              "parameters_sha256": hashlib.sha256(_json(params).encode()).hexdigest(),
-             "manipulators": [_manipulator_identity(m) for m in ex.algorithm.manipulators]}
+             "manipulators": [_manipulator_identity(m) for m in ex.manipulators]}
     if system is not None:
         ssd = Path(system.root) / "SystemStructure.ssd"
         ident["system"] = {"name": system.name,
@@ -162,7 +164,7 @@ def write_checkpoint(path: str | Path, ex, identity: dict, extra: dict | None = 
         try:
             json.dumps(ms, allow_nan=True)
         except (TypeError, ValueError):
-            raise CheckpointError(f"manipulator {i} ({type(ex.algorithm.manipulators[i]).__name__})"
+            raise CheckpointError(f"manipulator {i} ({type(ex.manipulators[i]).__name__})"
                                   " has a state that is not JSON data") from None
     header = {"format": FORMAT, "version": VERSION, "time": state.time,
               "step_count": ex.step_count, "algorithm": state.algorithm,
@@ -275,10 +277,10 @@ def restore_checkpoint(ex, ckpt: Checkpoint) -> None:
     """Put ``ex`` (initialized, of the same system: check the identity first) into the
     checkpoint's state."""
     h = ckpt.header
-    if len(h["manipulators"]) != len(ex.algorithm.manipulators):
+    if len(h["manipulators"]) != len(ex.manipulators):
         raise CheckpointError(f"checkpoint {ckpt.path} has {len(h['manipulators'])} "
                               f"manipulators' states; this run has "
-                              f"{len(ex.algorithm.manipulators)}")
+                              f"{len(ex.manipulators)}")
     try:
         state = ex.deserialize_state(ckpt.time, h["algorithm"], ckpt.slaves, h["manipulators"])
     except ValueError as e:

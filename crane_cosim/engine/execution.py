@@ -15,11 +15,13 @@ rather than a loop of its own.
 ...     ex.simulate_until(120.0)
 ...     ex.restore_state(snap)                                   # back at t = 60 s
 
-Clock: ``None`` runs as fast as possible; a clock is any object with ``start(t0, step)``
+Clock: ``None`` runs as fast as possible; a clock is a :class:`Clock`: ``start(t0, step)``
 (called at initialisation) and ``wait(k)`` (called before step ``k`` is computed: a
 real-time pacer sleeps until that frame's deadline there). Hooks: ``fn(execution)`` after
 every step (after the observers); a hook returning ``False`` ends the current
-:meth:`simulate_until` early.
+:meth:`simulate_until` early, as :meth:`Execution.stop` does (from a hook, another thread or a
+signal handler). Algorithm: :class:`~.algorithm.FixedStepJacobi` unless another
+:class:`~.algorithm.Algorithm` is given.
 
 Failures: a slave's refusal or error raises :class:`~.slaves.SlaveError` out of
 :meth:`step`; the execution stays closable (and ``close()`` always terminates and frees
@@ -31,14 +33,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Protocol, Sequence, runtime_checkable
 
-from .algorithm import FixedStepJacobi
+from .algorithm import Algorithm, FixedStepJacobi
+from .manipulators import Stateful
 from .observers import Observer
 from .slaves import FMUSlave, Slave
 from .system import System, load_system
 
-__all__ = ["Execution", "ExecutionState", "split_name"]
+__all__ = ["Execution", "ExecutionState", "Clock", "split_name"]
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """Paces an execution (e.g. :class:`crane_cosim.hil.pacer.RealTimePacer`)."""
+
+    def start(self, t0: float, step: float) -> None:
+        """Called once, when the execution is initialised (``t0`` s, step ``step`` s)."""
+
+    def wait(self, k: int) -> None:
+        """Called before step ``k`` (``[t0 + k h, t0 + (k+1) h]``) is computed."""
 
 
 def split_name(name: str) -> tuple[str, str]:
@@ -66,69 +80,70 @@ class ExecutionState:
 class Execution:
     """A co-simulation of ``slaves`` coupled by ``connections`` at a fixed step.
 
-    ``parameters``: ``{slave: {variable: value}}`` set in initialization mode. Use
-    :meth:`from_ssp` to build one from an SSP package.
+    ``parameters``: ``{slave: {variable: value}}`` set in initialization mode; ``clock``: a
+    :class:`Clock` (None: as fast as possible); ``algorithm``: the
+    :class:`~.algorithm.Algorithm` that moves the data, given as a factory called
+    ``algorithm(slaves, connections, step, start_time, init_iterations)`` (a class such as
+    :class:`~.algorithm.FixedStepJacobi`, the default, or a subclass of it) or as an object
+    already made for these slaves (its step and start time are then the execution's).
+    Use :meth:`from_ssp` to build one from an SSP package.
     """
 
     def __init__(self, slaves: dict[str, Slave], connections=(), step: float = 0.01,
                  start_time: float = 0.0, *, parameters: dict | None = None,
-                 clock=None, init_iterations: int = 10, system: System | None = None):
+                 clock: Clock | None = None, init_iterations: int = 10,
+                 system: System | None = None, algorithm=None):
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ValueError(f"communication step {step!r} s must be a finite number > 0")
         if not math.isfinite(start_time):
             raise ValueError(f"start time {start_time!r} s must be finite")
+        if clock is not None and not isinstance(clock, Clock):
+            raise TypeError(f"clock {type(clock).__name__} is not a Clock (it needs "
+                            "start(t0, step) and wait(k))")
         self.slaves = dict(slaves)
         self.system = system
         self.parameters = {c: dict(v) for c, v in (parameters or {}).items()}
-        self.algorithm = FixedStepJacobi(self.slaves, connections, step, start_time,
-                                         init_iterations)
+        if algorithm is None or isinstance(algorithm, type) or not isinstance(algorithm,
+                                                                              Algorithm):
+            factory = FixedStepJacobi if algorithm is None else algorithm
+            if not callable(factory):
+                raise TypeError(f"algorithm {factory!r} is neither an Algorithm nor a "
+                                "factory of one")
+            algorithm = factory(self.slaves, connections, step, start_time, init_iterations)
+        if not isinstance(algorithm, Algorithm):
+            raise TypeError(f"algorithm {type(algorithm).__name__} is not an Algorithm "
+                            "(crane_cosim.engine.algorithm.Algorithm)")
+        self.algorithm = algorithm
         self.clock = clock
         self._hooks: list[Callable] = []
         self._initialized = False
         self._closed = False
+        self._stop_requested = False
 
     # -- construction from an SSP ------------------------------------------------------------
     @classmethod
     def from_ssp(cls, ssp: str | Path | System, *, step: float | None = None,
                  parameter_set: str | None = None, parameters: dict | None = None,
                  overrides: dict | None = None, start_time: float | None = None,
-                 clock=None, logging: bool = True) -> "Execution":
+                 clock: Clock | None = None, logging: bool = True,
+                 algorithm=None) -> "Execution":
         """Load ``ssp`` (a ``.ssp`` zip, a folder, or a loaded :class:`System`), instantiate
         every component as an FMU slave and take the parameter set ``parameter_set`` (None:
         the SSD's default binding, if any) plus ``overrides``
         (``{"component.variable": value}``). ``step`` defaults to the SSP's fixed step (the
-        OSP annotation), else 10 ms; ``start_time`` to the SSD's default experiment."""
+        OSP annotation), else 10 ms; ``start_time`` to the SSD's default experiment.
+        ``algorithm``: a factory as in :class:`Execution` (default
+        :class:`~.algorithm.FixedStepJacobi`)."""
         system = ssp if isinstance(ssp, System) else load_system(ssp)
         slaves: dict[str, FMUSlave] = {}
         try:
-            if parameters is None:
-                parameters = ({c: dict(v) for c, v in system.parameters(parameter_set).items()}
-                              if parameter_set is not None or system.default_parameter_set
-                              else {})
-            params = {c: dict(parameters.get(c, {})) for c in system.components}
-            unknown = sorted(set(parameters) - set(system.components))
-            if unknown:
-                raise KeyError(f"parameters for unknown component(s) {unknown}; valid: "
-                               f"{sorted(system.components)}")
-            for name, value in (overrides or {}).items():
-                comp, var = split_name(name)
-                if comp not in params:
-                    raise KeyError(f"{name!r}: unknown component {comp!r}; valid: "
-                                   f"{sorted(params)}")
-                params[comp][var] = value
+            params = system.resolve_parameters(parameter_set, parameters, overrides)
             for name, comp in system.components.items():
                 slaves[name] = FMUSlave(name, comp.fmu, logging=logging)
-            for comp, values in params.items():
-                known = slaves[comp].variables()
-                for var in values:
-                    if known.get(var, ("",))[0] != "parameter":
-                        raise KeyError(
-                            f"{comp}.{var} is not a parameter of {comp}; parameters: "
-                            f"{sorted(n for n, (c, _) in known.items() if c == 'parameter')}")
             h = step if step is not None else (system.base_step or 0.01)
             t0 = system.start_time if start_time is None else start_time
             return cls(slaves, system.connections, h, t0, parameters=params, clock=clock,
-                       system=system)
+                       system=system, algorithm=algorithm)
         except BaseException:
             for s in slaves.values():
                 s.close()
@@ -159,6 +174,20 @@ class Execution:
         return {f"{n}.{v}": ct for n, s in self.slaves.items()
                 for v, ct in s.variables().items()}
 
+    @property
+    def connections(self) -> list:
+        """The :class:`~.system.Connection` s the algorithm moves values along."""
+        return list(self.algorithm.connections)
+
+    @property
+    def manipulators(self) -> list:
+        """The manipulators added, in order (what :meth:`save_state` keeps states of)."""
+        return list(self.algorithm.manipulators)
+
+    def connected_inputs(self) -> set[str]:
+        """``"component.input"`` of every input a connection writes."""
+        return {f"{c.target}.{c.input}" for c in self.algorithm.connections}
+
     def add_observer(self, observer: Observer, columns: Sequence, every: int = 1) -> None:
         """Sample ``columns`` (``"component.variable"`` names or pairs) at the start and
         every ``every`` steps."""
@@ -166,7 +195,8 @@ class Execution:
         self.algorithm.add_observer(observer, _pairs(columns), every)
 
     def add_manipulator(self, manipulator) -> None:
-        """Add a source, filter or override (:mod:`.manipulators`)."""
+        """Add a source, filter or override (:mod:`.manipulators`); ``TypeError`` for an
+        object that declares a capability wrongly or none."""
         self._before_init("manipulators")
         self.algorithm.add_manipulator(manipulator)
 
@@ -181,15 +211,16 @@ class Execution:
             raise RuntimeError("the execution is closed")
 
     # -- running ------------------------------------------------------------------------
-    def initialize(self) -> None:
+    def initialize(self, observe: bool = True) -> None:
         """Initialise every slave with the parameters (done by the first step if not
-        called)."""
+        called). ``observe=False``: the observers do not start yet (no sample of the start
+        time); they start at the :meth:`restore_state` that follows (a resumed run)."""
         if self._closed:
             raise RuntimeError("the execution is closed")
         if self._initialized:
             return
         self._initialized = True
-        self.algorithm.initialize(self.parameters)
+        self.algorithm.initialize(self.parameters, observe=observe)
         if self.clock is not None:
             self.clock.start(self.algorithm.t0, self.algorithm.h)
 
@@ -207,6 +238,13 @@ class Execution:
                 self._stop_requested = True
         return t
 
+    def stop(self) -> None:
+        """End the running :meth:`simulate_until` at the next step boundary (the step under
+        way completes, with its observers and hooks). Safe from a step hook, another thread
+        or a signal handler (it only sets a flag). Asked while no :meth:`simulate_until`
+        runs, it ends the next one before its first step."""
+        self._stop_requested = True
+
     def steps_until(self, t_end: float) -> int:
         """How many steps from now reach ``t_end`` (the last step ends within 1e-9 steps of
         it; a time between grid points is rounded down)."""
@@ -217,23 +255,28 @@ class Execution:
         return max(0, n - a.k)
 
     def simulate_until(self, t_end: float) -> float:
-        """Step until the time reaches ``t_end`` (or a hook says stop); returns the time."""
+        """Step until the time reaches ``t_end`` (or a hook or :meth:`stop` says stop);
+        returns the time."""
         if self._closed:
             raise RuntimeError("the execution is closed")
         n = self.steps_until(t_end)
         if not self._initialized:
             self.initialize()
-        self._stop_requested = False
-        if self.clock is None and not self._hooks:      # the plain loop, one call a step
-            step = self.algorithm.step
+        try:
+            if self.clock is None and not self._hooks:      # the plain loop, one call a step
+                step = self.algorithm.step
+                for _ in range(n):
+                    if self._stop_requested:
+                        break
+                    step()
+                return self.time
             for _ in range(n):
-                step()
+                if self._stop_requested:
+                    break
+                self.step()
             return self.time
-        for _ in range(n):
-            self.step()
-            if self._stop_requested:
-                break
-        return self.time
+        finally:
+            self._stop_requested = False
 
     # -- state --------------------------------------------------------------------------
     def save_state(self) -> ExecutionState:
@@ -241,26 +284,34 @@ class Execution:
         them with :meth:`free_state` when no longer needed)."""
         if not self._initialized:
             raise RuntimeError("save_state needs an initialized execution")
-        mans = [m.get_state() if hasattr(m, "get_state") else None
+        mans = [m.get_state() if isinstance(m, Stateful) else None
                 for m in self.algorithm.manipulators]
         return ExecutionState(self.time, self.algorithm.get_state(),
                               {n: s.get_state() for n, s in self.slaves.items()}, mans)
 
     def restore_state(self, state: ExecutionState) -> None:
-        """Go back to ``state`` (of this execution or of another one of the same system)."""
-        if not self._initialized:
-            self.initialize()
+        """Go to ``state`` (of this execution or of another one of the same system); every
+        observer that listens (:class:`~.observers.RestoreListener`) hears
+        ``restored(state.time)``. On an execution not yet initialised (a resumed run) the
+        slaves are initialised, the state set, and only then do the observers start: they
+        see no sample of the start time nor of the restored time, the first is the next
+        step's."""
+        if self._closed:
+            raise RuntimeError("the execution is closed")
         if set(state.slaves) != set(self.slaves):
             raise ValueError(f"the saved state is of other components {sorted(state.slaves)}; "
                              f"this system has {sorted(self.slaves)}")
         if len(state.manipulators) != len(self.algorithm.manipulators):
             raise ValueError("the saved state has another number of manipulators")
+        if not self._initialized:
+            self.initialize(observe=False)
         self.algorithm.set_state(state.algorithm)
         for n, s in self.slaves.items():
             s.set_state(state.slaves[n])
         for m, ms in zip(self.algorithm.manipulators, state.manipulators):
-            if ms is not None and hasattr(m, "set_state"):
+            if ms is not None and isinstance(m, Stateful):
                 m.set_state(ms)
+        self.algorithm.restored(self.time)
 
     def free_state(self, state: ExecutionState) -> None:
         for n, s in self.slaves.items():

@@ -13,19 +13,36 @@ import io
 import math
 from array import array
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Observer", "CsvRecorder", "MemoryRecorder", "Progress", "ExtraColumns", "read_csv"]
+__all__ = ["Observer", "RestoreListener", "CsvRecorder", "MemoryRecorder", "Progress",
+           "ExtraColumns", "read_csv"]
 
 
 class Observer(Protocol):
-    """Receives the values of its columns at the start time and every ``every`` steps."""
+    """Receives the values of its columns at the start time and every ``every`` steps.
+
+    ``start(columns)`` comes once, before the first sample: at initialisation, or, for an
+    execution put into a saved state before it ran
+    (:meth:`Execution.restore_state <crane_cosim.engine.execution.Execution.restore_state>`
+    on a fresh execution: a resumed run), at that restore, with no sample of the restored
+    time (the earlier run had it)."""
 
     def start(self, columns: list[str]) -> None: ...
     def sample(self, t: float, row: Sequence[float]) -> None: ...
     def finish(self) -> None: ...
+
+
+@runtime_checkable
+class RestoreListener(Protocol):
+    """An observer that wants to hear when the execution's state is restored: after
+    :meth:`Execution.restore_state <crane_cosim.engine.execution.Execution.restore_state>`
+    the time is ``t`` and the next sample is of a step after ``t`` (samples after ``t``
+    already seen belong to a future that was abandoned)."""
+
+    def restored(self, t: float) -> None: ...
 
 
 class CsvRecorder:
@@ -76,6 +93,7 @@ class CsvRecorder:
         self._good = 0                       # file offset after the last whole row
         self.rows = 0
         self.last_time = math.nan
+        self._continued = False
 
     def _write(self, row) -> None:
         self._line.seek(0)
@@ -98,7 +116,8 @@ class CsvRecorder:
         self._good += len(data)
 
     def start(self, columns: list[str]) -> None:
-        self._write(["time", *columns])
+        if not self._continued:                  # continued: the earlier run's header
+            self._write(["time", *columns])
 
     def sample(self, t: float, row: Sequence[float]) -> None:
         self._write([repr(float(t)), *(repr(float(v)) for v in row)])
@@ -107,7 +126,9 @@ class CsvRecorder:
 
     def continue_from(self, data: bytes, rows: int, last_time: float) -> None:
         """Start the file with ``data`` (the header and ``rows`` whole rows of an earlier
-        run, up to ``last_time``) instead of a header: a resumed run continues its CSV."""
+        run, up to ``last_time``) instead of a header: a resumed run continues its CSV.
+        Called before :meth:`start` (which then writes no header)."""
+        self._continued = True
         try:
             view = memoryview(bytes(data))
             while view:
@@ -179,6 +200,17 @@ class MemoryRecorder:
         self._t.append(t)
         self._rows.extend(row)
 
+    def restored(self, t):
+        """The execution went back to ``t``: the rows after it are forgotten (they belong
+        to an abandoned future), so the recorder holds one history."""
+        n = len(self._t)
+        while n and self._t[n - 1] > t:
+            n -= 1
+        if n < len(self._t):
+            w = len(self.columns)
+            del self._t[n:]
+            del self._rows[n * w:]
+
     def finish(self):
         pass
 
@@ -232,6 +264,10 @@ class ExtraColumns:
 
     def sample(self, t, row):
         self.observer.sample(t, [*row, *(f(t) for f in self._fns)])
+
+    def restored(self, t):
+        if isinstance(self.observer, RestoreListener):
+            self.observer.restored(t)
 
     def finish(self):
         self.observer.finish()

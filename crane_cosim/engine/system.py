@@ -11,6 +11,11 @@ against the SSP 1.0 schemas) and the parameter files ``resources/*.ssv``. What i
   binding as it is); the set the SSD binds by default is
   :attr:`System.default_parameter_set`;
 * the default experiment: start and stop time, and the OSP fixed-step base step.
+
+What variables the system has (:meth:`System.variables`, read from the FMUs' model
+descriptions, nothing instantiated) and which inputs its connections write
+(:meth:`System.connected_inputs`) have one answer here, for every caller (the CLI's
+``list variables``, fault targets, the HIL bench's signal lists, the SSP check).
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["System", "Component", "Connection", "load_system", "read_parameter_set"]
+__all__ = ["System", "Component", "Connection", "Variable", "load_system",
+           "read_parameter_set"]
 
 _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -47,6 +53,24 @@ class Connection:
     input: str
 
 
+@dataclass(frozen=True)
+class Variable:
+    """One variable of a component's FMU, as its model description declares it."""
+    component: str
+    name: str                       # the FMU's variable name ("payload.swing.y")
+    causality: str                  # "input", "output", "parameter", "local", ...
+    type: str                       # "Real", "Integer", "Boolean", "String", ...
+    variability: str = ""
+    unit: str = ""                  # "" when none is declared
+    description: str = ""
+    start: object = None            # the declared start value (as fmpy reads it) or None
+
+    @property
+    def qualified(self) -> str:
+        """``"component.variable"``."""
+        return f"{self.component}.{self.name}"
+
+
 @dataclass
 class System:
     name: str
@@ -59,12 +83,67 @@ class System:
     stop_time: float | None = None
     base_step: float | None = None
     _tmp: str | None = field(default=None, repr=False)
+    _vars: dict | None = field(default=None, repr=False)
 
     def close(self) -> None:
         """Remove the folder a ``.ssp`` zip was unpacked into."""
         if self._tmp:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
+
+    def variables(self) -> dict[str, Variable]:
+        """``{"component.variable": Variable}`` of every component's FMU, in component and
+        model-description order (read once from the model descriptions; nothing is
+        instantiated)."""
+        if self._vars is None:
+            from fmpy import read_model_description
+
+            out = {}
+            for name, comp in self.components.items():
+                for v in read_model_description(str(comp.fmu)).modelVariables:
+                    out[f"{name}.{v.name}"] = Variable(
+                        name, v.name, v.causality, v.type, v.variability or "",
+                        getattr(v, "unit", None) or "", v.description or "", v.start)
+            self._vars = out
+        return dict(self._vars)
+
+    def resolve_parameters(self, parameter_set: str | None = None,
+                           parameters: dict | None = None,
+                           overrides: dict | None = None) -> dict[str, dict[str, object]]:
+        """``{component: {variable: value}}`` for every component: ``parameters`` if given,
+        else the parameter set ``parameter_set`` (None: the SSD's default binding, if any),
+        plus ``overrides`` (``{"component.variable": value}``). ``KeyError`` naming the
+        valid choices for an unknown set or component, or a name that is not a parameter."""
+        if parameters is None:
+            parameters = ({c: dict(v) for c, v in self.parameters(parameter_set).items()}
+                          if parameter_set is not None or self.default_parameter_set else {})
+        params = {c: dict(parameters.get(c, {})) for c in self.components}
+        unknown = sorted(set(parameters) - set(self.components))
+        if unknown:
+            raise KeyError(f"parameters for unknown component(s) {unknown}; valid: "
+                           f"{sorted(self.components)}")
+        for name, value in (overrides or {}).items():
+            comp, _, var = str(name).partition(".")
+            if not comp or not var:
+                raise ValueError(f"{name!r} must be 'component.variable'")
+            if comp not in params:
+                raise KeyError(f"{name!r}: unknown component {comp!r}; valid: "
+                               f"{sorted(params)}")
+            params[comp][var] = value
+        known = self.variables()
+        for comp, values in params.items():
+            for var in values:
+                v = known.get(f"{comp}.{var}")
+                if v is None or v.causality != "parameter":
+                    names = sorted(k.name for k in known.values()
+                                   if k.component == comp and k.causality == "parameter")
+                    raise KeyError(f"{comp}.{var} is not a parameter of {comp}; parameters: "
+                                   f"{names}")
+        return params
+
+    def connected_inputs(self) -> set[str]:
+        """``"component.input"`` of every input a connection of the system writes."""
+        return {f"{c.target}.{c.input}" for c in self.connections}
 
     def parameters(self, name: str | None) -> dict[str, dict[str, object]]:
         """The parameter set ``name`` (None: the default one); unknown names raise
