@@ -45,7 +45,6 @@ _LIBCOSIM = textwrap.dedent("""
 
 def check_ssp(path: Path) -> None:
     """Schema-validate the SSP, check its names against the FMUs, and load it in libcosim."""
-    from fmpy import read_model_description
     from fmpy.ssp.ssd import read_ssd
 
     from ..engine.system import load_system
@@ -53,9 +52,10 @@ def check_ssp(path: Path) -> None:
     read_ssd(str(path))                                   # validates against the SSP 1.0 XSDs
     system = load_system(path)
     try:
+        variables = system.variables()
         for comp in system.components.values():
-            md = read_model_description(str(comp.fmu))
-            causality = {v.name: v.causality for v in md.modelVariables}
+            causality = {v.name: v.causality for v in variables.values()
+                         if v.component == comp.name}
             for conn, kind in comp.connectors.items():
                 if causality.get(conn) != kind:
                     raise RuntimeError(f"SSP connector {comp.name}.{conn} ({kind}) is "

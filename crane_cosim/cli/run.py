@@ -110,15 +110,13 @@ def _cmd_list(a) -> int:
                     default = " (default)" if name == system.default_parameter_set else ""
                     print(f"  {name}{default}: {vals}")
             if what in ("variables", None):
-                from fmpy import read_model_description
-
+                variables = list(system.variables().values())
                 for comp in system.components.values():
-                    md = read_model_description(str(comp.fmu))
                     print(f"variables of {comp.name} ({comp.fmu.name}):")
-                    for v in md.modelVariables:
-                        unit = f" [{v.unit}]" if getattr(v, "unit", None) else ""
+                    for v in (v for v in variables if v.component == comp.name):
+                        unit = f" [{v.unit}]" if v.unit else ""
                         print(f"  {comp.name}.{v.name:28s} {v.causality:9s} {v.type:7s}{unit}"
-                              f"  {v.description or ''}")
+                              f"  {v.description}")
         finally:
             system.close()
     return 0

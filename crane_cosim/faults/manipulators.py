@@ -281,19 +281,15 @@ class DropCommandsFault(_Fault):
 
 
 def system_interface(ssp: str | Path) -> tuple[dict[str, tuple[str, str]], set[str]]:
-    """``({"component.variable": (causality, type)}, {connected inputs})`` of an SSP, read
-    from its FMUs' model descriptions (nothing is instantiated)."""
-    from fmpy import read_model_description
-
+    """``({"component.variable": (causality, type)}, {connected inputs})`` of an SSP
+    (:meth:`System.variables <crane_cosim.engine.system.System.variables>` and
+    :meth:`~crane_cosim.engine.system.System.connected_inputs`; nothing is instantiated)."""
     from ..engine.system import load_system
 
     system = load_system(Path(ssp))
     try:
-        variables = {}
-        for name, comp in system.components.items():
-            for v in read_model_description(str(comp.fmu)).modelVariables:
-                variables[f"{name}.{v.name}"] = (v.causality, v.type)
-        connected = {f"{c.target}.{c.input}" for c in system.connections}
+        variables = {n: (v.causality, v.type) for n, v in system.variables().items()}
+        connected = system.connected_inputs()
     finally:
         system.close()
     return variables, connected
