@@ -200,17 +200,6 @@ class MemoryRecorder:
         self._t.append(t)
         self._rows.extend(row)
 
-    def restored(self, t):
-        """The execution went back to ``t``: the rows after it are forgotten (they belong
-        to an abandoned future), so the recorder holds one history."""
-        n = len(self._t)
-        while n and self._t[n - 1] > t:
-            n -= 1
-        if n < len(self._t):
-            w = len(self.columns)
-            del self._t[n:]
-            del self._rows[n * w:]
-
     def finish(self):
         pass
 
