@@ -127,36 +127,12 @@ class Checkpointer:
         self.time = ex.time
 
 
-class _Gated:
-    """An observer that ignores samples until the resumed state is in place; ``start`` may
-    be replaced (a CSV continued from the earlier run's bytes)."""
-
-    def __init__(self, observer, on_start=None):
-        self.observer = observer
-        self.open = False
-        self._on_start = on_start
-
-    def start(self, columns):
-        if self._on_start is not None:
-            self._on_start(columns)
-        else:
-            self.observer.start(columns)
-
-    def sample(self, t, row):
-        if self.open:
-            self.observer.sample(t, row)
-
-    def finish(self):
-        self.observer.finish()
-
-
 class Resume:
     """Resume a run from the checkpoint ``path`` (read and verified now)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.checkpoint = read_checkpoint(self.path)
-        self._gates: list[_Gated] = []
         self.continued: str | None = None     # the CSV bytes continued from, if any
         self.note: str | None = None
 
@@ -164,17 +140,10 @@ class Resume:
     def time(self) -> float:
         return self.checkpoint.time
 
-    def wrap(self, observer, csv=None):
-        """``observer`` gated until :meth:`restore`; ``csv``: the run's CSV recorder inside
-        it, continued from the earlier run's rows when they are found."""
-        on_start = None
-        if csv is not None:
-            on_start = self._csv_start(observer, csv)
-        g = _Gated(observer, on_start)
-        self._gates.append(g)
-        return g
-
-    def _csv_start(self, observer, csv):
+    def continue_csv(self, csv) -> None:
+        """After :meth:`check`, before the run starts: the CSV recorder ``csv`` continues
+        the earlier run's rows when they are found (:attr:`continued` says where), else it
+        will hold the header and the rows after the checkpoint (:attr:`note` says so)."""
         rec = self.checkpoint.extra.get("recorder") or {}
         prefix = None
         if rec.get("sha256") and isinstance(rec.get("bytes"), int):
@@ -187,13 +156,8 @@ class Resume:
         if prefix is None:
             self.note = (f"{csv.path}: the rows before t = {self.time:g} s were not found (the "
                          "checkpoint's CSV is gone or changed); it holds the rows after it")
-
-        def start(columns):
-            if prefix is not None:
-                csv.continue_from(prefix, int(rec["rows"]), float(rec["last_time"]))
-            else:
-                observer.start(columns)
-        return start
+        else:
+            csv.continue_from(prefix, int(rec["rows"]), float(rec["last_time"]))
 
     def check(self, ex, options: dict, end_time: float) -> None:
         """Refuse (:class:`CheckpointError`) a checkpoint of another system, build or
@@ -204,7 +168,9 @@ class Resume:
                                   f"before the stop time {end_time:g} s")
 
     def restore(self, ex) -> None:
-        """After ``ex.initialize()``: the checkpoint's state, then the observers see on."""
+        """Instead of ``ex.initialize()``: initialise, put the checkpoint's state in place;
+        the observers start then (they hear ``restored(t)``, :meth:`Execution.restore_state
+        <crane_cosim.engine.execution.Execution.restore_state>`) and see the steps after
+        it."""
+        ex.initialize(observe=False)
         restore_checkpoint(ex, self.checkpoint)
-        for g in self._gates:
-            g.open = True

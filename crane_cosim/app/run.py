@@ -5,7 +5,8 @@
 >>> res = run("paper-slew-50t", out_dir="results")        # doctest: +SKIP
 >>> res.data["crane.payload.swing.y"].max()                # doctest: +SKIP
 
-:func:`run` builds an :class:`~crane_cosim.engine.Execution` from the SSP (the project's own,
+:func:`run` builds (through :mod:`.wiring`, the one way every front door wires a run) an
+:class:`~crane_cosim.engine.Execution` from the SSP (the project's own,
 built into the user cache on first use, or any other SSP), applies the scenario's parameter
 set plus overrides, drives the scenario's inputs with its profiles, records to a CSV
 streamed to disk (whole rows only, moved into place when the run ends) and to memory, and
@@ -15,98 +16,21 @@ every row reached, every FMU is freed, and the result says which component, when
 
 from __future__ import annotations
 
-import math
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-import numpy as np
-
-from ..engine.execution import Execution, split_name
-from ..engine.manipulators import InputProfiles
-from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
-from ..engine.slaves import SlaveError
-from ..engine.system import load_system
-from .profiles import parse_profile
-from .scenarios import Scenario, get_scenario
+from .scenarios import Scenario
+from .wiring import (
+    Attachments,
+    Recording,
+    RunResult,
+    RunSpec,
+    build_run,
+    check_grid,
+    default_ssp,
+)
 
 __all__ = ["run", "RunResult", "default_ssp", "check_grid"]
-
-
-def default_ssp(quiet: bool = False) -> Path:
-    """The project's ``CraneWind.ssp`` from the user build cache, built on first use."""
-    from ..build.cache import ensure_built
-
-    return ensure_built(quiet=quiet)
-
-
-@dataclass
-class RunResult:
-    scenario: str
-    data: dict[str, np.ndarray]            # "time" and "component.variable" columns kept
-    csv: Path | None
-    stop_time: float                        # requested (duration from the start time)
-    reached: float                          # last time recorded
-    error: SlaveError | None = None
-    wall_time: float = 0.0
-    steps: int = 0
-    plots: list[Path] = field(default_factory=list)
-    parameters: dict = field(default_factory=dict)     # applied {component: {var: value}}
-    columns: list[str] = field(default_factory=list)   # what was recorded
-    start_time: float = 0.0
-    ssp: Path | None = None                            # the system run
-
-    @property
-    def ok(self) -> bool:
-        return self.error is None
-
-    def raise_for_error(self) -> "RunResult":
-        if self.error is not None:
-            raise self.error
-        return self
-
-
-def check_grid(stop: float, step: float, output_interval: float) -> tuple[int, int]:
-    """``(steps, steps per recorded row)`` of a run; ``ValueError`` naming the option."""
-    for name, v in (("communication step", step), ("stop time", stop),
-                    ("output interval", output_interval)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} {v!r} s must be a finite number > 0")
-    ratio = stop / step
-    if not math.isfinite(ratio) or ratio > 10**9:
-        raise ValueError(f"stop time {stop:g} s is {ratio:.3g} steps of {step:g} s; at most "
-                         "1e9 steps per run")
-    n_steps = round(ratio)
-    if n_steps > 10**9:
-        raise ValueError(f"stop time {stop:g} s is {n_steps:.3g} steps of {step:g} s; at most "
-                         "1e9 steps per run")
-    if n_steps < 1 or abs(n_steps * step - stop) > 1e-9 * stop:
-        raise ValueError(f"stop time {stop:g} s must be a whole number of steps {step:g} s")
-    if not math.isfinite(output_interval / step):
-        raise ValueError(f"output interval {output_interval:g} s is not a whole number of "
-                         f"steps {step:g} s")
-    every = round(output_interval / step)
-    if every < 1 or abs(every * step - output_interval) > 1e-9 * output_interval:
-        raise ValueError(f"output interval {output_interval:g} s must be a whole number of "
-                         f"steps {step:g} s")
-    return n_steps, every
-
-
-def _default_record(ex: Execution) -> list[str]:
-    """Every output of every component, then every input driven from outside the system
-    (what a user of any SSP wants to see when they named nothing)."""
-    connected = {(c.target, c.input) for c in ex.algorithm.connections}
-    outs, ins = [], []
-    for name, slave in ex.slaves.items():
-        for var, (causality, typ) in slave.variables().items():
-            if typ != "Real":
-                continue
-            if causality == "output":
-                outs.append(f"{name}.{var}")
-            elif causality == "input" and (name, var) not in connected:
-                ins.append(f"{name}.{var}")
-    return outs + ins
 
 
 def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path | None = None,
@@ -134,112 +58,19 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     flags). ``checkpoint``: a :class:`~.checkpoint.Checkpointer`; ``resume``: a
     :class:`~.checkpoint.Resume` (the run continues from its state to the stop time; the
     CSV continues the earlier run's when found, ``data`` holds the rows after the resume).
+
+    A keyword wrapper for scripts over :func:`~.wiring.build_run` (``RunSpec``,
+    ``Recording``, ``Attachments``) and :meth:`~.wiring.Wiring.execute`.
     """
-    sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    label = name or (sc.name if sc else "run")
-    stop = (sc.stop_time if sc else None) if stop_time is None else stop_time
-    ssp_path = Path(ssp) if ssp else default_ssp()
-    system = load_system(ssp_path)
-    if stop is None:
-        stop = (system.stop_time - system.start_time) if system.stop_time else None
-        if stop is None:
-            system.close()
-            raise ValueError("no stop time: give one (the SSP's default experiment has none)")
-    try:
-        n_steps, every = check_grid(stop, step, output_interval)
-    except ValueError:
-        system.close()
-        raise
-    pset = parameter_set or (sc.parameter_set if sc else None)
-    over = dict(overrides or {})
-    if seed is not None:
-        over["wind.seed"] = seed
-    error = None
-    t_wall = time.perf_counter()
-    try:
-        ex = Execution.from_ssp(system, step=step, parameter_set=pset, overrides=over,
-                                clock=clock)
-    except BaseException:
-        system.close()
-        raise
-    mem = MemoryRecorder()
-    csv_rec = None
-    try:
-        driven = sc.driven if sc else None
-        profiles = {}
-        for key, prof in {**(sc.drives if sc else {}), **(drives or {})}.items():
-            comp, var = (split_name(key) if "." in key and key.split(".")[0] in ex.slaves
-                         else (driven, key))
-            if comp is None:
-                raise ValueError(f"drive {key!r}: name the component ('component.input')")
-            profiles[(comp, var)] = parse_profile(prof) if isinstance(prof, str) else prof
-        known = ex.variables()
-        for comp, var in profiles:
-            if known.get(f"{comp}.{var}", ("",))[0] != "input":
-                raise KeyError(f"drive {comp}.{var} is not an input of {comp}")
-        if profiles:
-            ex.add_manipulator(InputProfiles(profiles, look_ahead=sc.look_ahead if sc
-                                             else False))
-        for m in manipulators:
-            ex.add_manipulator(m)
-        cols = list(record) if record is not None else (
-            list(sc.record) if sc else _default_record(ex))
-        cols = [c if isinstance(c, str) else f"{c[0]}.{c[1]}" for c in cols]
-        for c in cols:
-            comp, var = split_name(c)
-            if c not in known:
-                raise KeyError(f"cannot record {c}: {comp} has no variable {var!r}"
-                               if comp in ex.slaves else
-                               f"cannot record {c}: no component {comp!r}; valid: "
-                               f"{sorted(ex.slaves)}")
-        kept = cols if keep == "all" else [c for c in (keep or []) if c in cols]
-        extra = list(extra_columns)
-        mem_extra = [c for c in extra if keep == "all" or c[0] in (keep or [])]
-        gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
-        ex.add_observer(gate(ExtraColumns(mem, mem_extra) if mem_extra else mem), kept, every)
-        if out_dir is not None:
-            csv_rec = CsvRecorder(Path(out_dir) / f"{label}.csv")
-            ex.add_observer(gate(ExtraColumns(csv_rec, extra) if extra else csv_rec, csv_rec),
-                            cols, every)
-        for obs, ocols, oevery in observers:
-            ex.add_observer(gate(obs), ocols, oevery)
-        for hook in hooks:
-            ex.add_step_hook(hook)
-        if checkpoint is not None or resume is not None:
-            from .checkpoint import run_options
-
-            options = run_options(sc, pset, output_interval, cols, extra, profiles,
-                                  sc.look_ahead if sc else False)
-            if resume is not None:
-                resume.check(ex, options, ex.start_time + n_steps * step)
-            if checkpoint is not None:
-                checkpoint.attach(ex, options, csv_rec)
-        show = False if progress is None else progress
-        if progress is None:
-            import sys
-
-            show = sys.stderr.isatty()
-        ex.add_observer(Progress(ex.start_time, ex.start_time + stop, label, show),
-                        cols[:1], max(every, round(1.0 / step)))
-        try:
-            ex.initialize()
-            if resume is not None:
-                resume.restore(ex)
-            ex.simulate_until(ex.start_time + n_steps * step)
-            if checkpoint is not None:
-                checkpoint.final(ex)
-        except SlaveError as e:
-            error = e
-    finally:
-        ex.close()
-    data = mem.arrays() if mem.columns or len(mem) else {"time": np.array([])}
-    reached = float(data["time"][-1]) if len(data["time"]) else ex.start_time
-    if csv_rec is not None and csv_rec.rows and not len(data["time"]):
-        reached = csv_rec.last_time
-    res = RunResult(label, data, csv_rec.path if csv_rec and csv_rec.rows else None, stop,
-                    reached, error, time.perf_counter() - t_wall, ex.step_count,
-                    parameters=ex.parameters, columns=cols, start_time=ex.start_time,
-                    ssp=ssp_path)
+    w = build_run(
+        RunSpec(scenario=scenario, ssp=ssp, parameter_set=parameter_set,
+                stop_time=stop_time, step=step, output_interval=output_interval,
+                overrides=dict(overrides or {}), drives=dict(drives or {}), seed=seed),
+        Recording(out_dir=out_dir, name=name, record=record, keep=keep,
+                  extra_columns=extra_columns, progress=progress),
+        Attachments(manipulators=manipulators, observers=observers, hooks=hooks,
+                    clock=clock, checkpoint=checkpoint, resume=resume))
+    res = w.execute()
     if plots and res.csv is not None:
         from ..engine.observers import read_csv
         from .plots import plot_results

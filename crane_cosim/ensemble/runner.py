@@ -1,8 +1,9 @@
 """Run one sample of a sweep in the current process and reduce it to its metrics.
 
-A sample is one full co-simulation through the SSP, made by :func:`crane_cosim.app.run.run` (one
-:class:`~crane_cosim.engine.Execution` from the SSP, the scenario's profiles, the overrides) with a
-:class:`Metrics` observer sampling every communication step. Nothing here imports
+A sample is one full co-simulation through the SSP, wired by
+:func:`crane_cosim.app.wiring.build_run` (one :class:`~crane_cosim.engine.Execution` from the
+SSP, the scenario's profiles, the overrides) with a :class:`Metrics` observer sampling every
+communication step. Nothing here imports
 ``crane_fmu`` or ``wind_fmu``: the FMUs bring their own (compiled) copies into the process.
 
 A refusal of the model (a :class:`~crane_cosim.engine.SlaveError`) is a result: ``refused`` true,
@@ -93,7 +94,7 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
     and ``interrupted`` is true). A sample may also name ``record`` (``"component.variable"``
     names) and ``output_interval`` (s, default 0.05): the row's ``signals`` then holds those
     recorded columns and ``time`` as numpy arrays (what a calibration compares)."""
-    from ..app.run import run
+    from ..app.wiring import Attachments, Recording, RunSpec, build_run
 
     metrics = Metrics(sample["step"])
     record = sample.get("record")
@@ -109,13 +110,16 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
         return True
 
     try:
-        res = run(sample["scenario"], ssp=ssp, parameter_set=sample["parameter_set"],
-                  stop_time=sample["stop"], step=sample["step"], out_dir=tmp,
-                  name=sample["id"], keep="all" if record else None,
-                  record=record, output_interval=sample.get("output_interval", 0.05),
-                  overrides=sample["overrides"],
-                  drives=sample["drives"], progress=False,
-                  observers=[(metrics, Metrics.COLUMNS, 1)], hooks=[watch] if hooks else ())
+        res = build_run(
+            RunSpec(scenario=sample["scenario"], ssp=ssp,
+                    parameter_set=sample["parameter_set"], stop_time=sample["stop"],
+                    step=sample["step"], output_interval=sample.get("output_interval", 0.05),
+                    overrides=dict(sample["overrides"] or {}),
+                    drives=dict(sample["drives"] or {})),
+            Recording(out_dir=tmp, name=sample["id"], record=record,
+                      keep="all" if record else None, progress=False),
+            Attachments(observers=[(metrics, Metrics.COLUMNS, 1)],
+                        hooks=[watch] if hooks else ())).execute()
         wall = time.perf_counter() - t0
         row = {"sample_id": sample["id"], **sample["values"], "seed": sample["seed"],
                **metrics.values(), "refused": res.error is not None,

@@ -12,7 +12,10 @@ One :class:`~crane_cosim.engine.Execution` of the SSP at the frame as communicat
 * step hooks: the live status line (stderr, once a second of wall-clock time) and the stop
   request (Ctrl-C, ``--duration``).
 
-Nothing here loops over steps: :meth:`Execution.simulate_until` runs the frames.
+Nothing here loops over steps: :meth:`Execution.simulate_until` runs the frames; nothing here
+builds the execution either: :func:`crane_cosim.app.wiring.wire` does, from the parameter set
+of the target, with the bench's parts as :class:`~crane_cosim.app.wiring.Attachments` and
+the CSV's extra columns as a :class:`~crane_cosim.app.wiring.Recording`'s.
 """
 
 from __future__ import annotations
@@ -72,24 +75,20 @@ class BenchOptions:
 
 def signal_table(system) -> tuple[dict, set]:
     """``{"component.variable": (causality, unit, description)}`` of every Real variable
-    of the system's FMUs plus the bench signals, and the set of connected inputs."""
-    from fmpy import read_model_description
-
+    of the system's FMUs (:meth:`System.variables
+    <crane_cosim.engine.system.System.variables>`) plus the bench signals, and the set of
+    connected inputs."""
     table = {}
-    for comp in system.components.values():
-        md = read_model_description(str(comp.fmu))
-        for v in md.modelVariables:
-            if v.type == "Real":
-                try:
-                    start = float(v.start) if v.start is not None else 0.0
-                except (TypeError, ValueError):
-                    start = 0.0
-                table[f"{comp.name}.{v.name}"] = (v.causality, getattr(v, "unit", None) or "",
-                                                  v.description or "", start)
+    for name, v in system.variables().items():
+        if v.type == "Real":
+            try:
+                start = float(v.start) if v.start is not None else 0.0
+            except (TypeError, ValueError):
+                start = 0.0
+            table[name] = (v.causality, v.unit, v.description, start)
     for n, (unit, desc) in BENCH_SIGNALS.items():
         table[n] = ("bench", unit, desc, 0.0)
-    connected = {f"{c.target}.{c.input}" for c in system.connections}
-    return table, connected
+    return table, system.connected_inputs()
 
 
 def check_lists(commands, states, table, connected) -> None:
@@ -152,25 +151,6 @@ def describe_bench(opts: BenchOptions) -> dict:
         system.close()
 
 
-class _BenchCsv:
-    """Observer: the CSV rows with the bench columns and ``wall_clock`` appended."""
-
-    def __init__(self, rec, bench, pacer, flags=()):
-        self.rec, self.bench, self.pacer = rec, bench, pacer
-        self.extra = [*BENCH_SIGNALS, *flags]
-
-    def start(self, columns):
-        self.rec.start([*columns, *self.extra, "wall_clock"])
-
-    def sample(self, t, row):
-        b = self.bench
-        self.rec.sample(t, [*row, *(b(n) for n in self.extra),
-                            self.pacer.last_start_wall_ns * 1e-9])
-
-    def finish(self):
-        self.rec.finish()
-
-
 def _valid_options(opts):
     for name, v in (("--frame", opts.frame), ("--factor", opts.factor),
                     ("--command-timeout", opts.command_timeout)):
@@ -196,13 +176,29 @@ def _bind(addr_text, what):
     return sock
 
 
+@dataclass
+class _Bench:
+    """The parts of a running bench the loop and the report use."""
+    opts: BenchOptions
+    sock: socket.socket
+    dest: tuple | None
+    pacer: RealTimePacer
+    source: CommandSource
+    watchdog: Watchdog
+    sender: StateSender
+    status: dict
+    faults: dict | None = None
+    server: object = None
+    wiring: object = None
+    stop: object = None              # stop(): True when the run should end
+    out: object = None
+    err: object = None
+
+
 def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
     """Run the bench; returns the exit status (0 done or stopped, 1 refusal or overruns).
     ``stop()``: True when the run should end (Ctrl-C). ValueError/KeyError/OSError: bad
     usage (the CLI's exit 2)."""
-    from ..engine.execution import Execution
-    from ..engine.observers import CsvRecorder
-    from ..engine.slaves import SlaveError
     from ..engine.system import load_system
 
     out = out or sys.stdout
@@ -223,27 +219,101 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
         dest = None if opts.send == "auto" else parse_address(opts.send, "--send")
         system = load_system(_ssp(opts))
         try:
-            table, connected = signal_table(system)
-            faults = _faults(schedule, table, connected) if schedule is not None else None
-            check_lists(opts.commands, opts.states, table, connected)
-            pset, record = _target(system, opts.target)
-            n_every = 1
-            if opts.output_interval is not None:
-                n_every = round(opts.output_interval / opts.frame)
-                if n_every < 1 or abs(n_every * opts.frame - opts.output_interval) > 1e-9:
-                    raise ValueError(f"--output-interval {opts.output_interval:g} s must be a "
-                                     f"whole number of frames {opts.frame:g} s")
-            pacer = RealTimePacer(opts.factor, opts.spin, opts.max_overruns)
-            ex = Execution.from_ssp(system, step=opts.frame, parameter_set=pset, clock=pacer)
+            b = _wire(opts, system, schedule, sock, dest, out)
         except BaseException:
             system.close()
             raise
-        with ex:
-            initial = [table[n][3] for n in opts.commands]
-            return _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err,
-                        CsvRecorder, SlaveError, initial, table, faults, pset)
+        b.stop, b.out, b.err = stop, out, err
+        with b.wiring:
+            return _serve(b)
     finally:
         sock.close()
+
+
+def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
+    """Check the signal lists and wire the bench's execution through
+    :func:`crane_cosim.app.wiring.wire` (the system is taken over)."""
+    from ..app.checkpoint import Checkpointer
+    from ..app.wiring import Attachments, Recording, RunSpec, plan_run, wire
+
+    table, connected = signal_table(system)
+    faults = _faults(schedule, table, connected) if schedule is not None else None
+    check_lists(opts.commands, opts.states, table, connected)
+    pset, record = _target(system, opts.target)
+    n_every = 1
+    if opts.output_interval is not None:
+        n_every = round(opts.output_interval / opts.frame)
+        if n_every < 1 or abs(n_every * opts.frame - opts.output_interval) > 1e-9:
+            raise ValueError(f"--output-interval {opts.output_interval:g} s must be a "
+                             f"whole number of frames {opts.frame:g} s")
+    pacer = RealTimePacer(opts.factor, opts.spin, opts.max_overruns)
+    plan = plan_run(RunSpec(
+        scenario=None, ssp=system, parameter_set=pset, step=opts.frame,
+        stop_time=opts.duration if opts.duration is not None else 1e9 * opts.frame,
+        output_interval=n_every * opts.frame, on_grid=False))
+    try:
+        source = CommandSource(sock, opts.commands, [table[n][3] for n in opts.commands])
+        wd = Watchdog(source, opts.command_timeout, opts.latch)
+        status = {"bench.status": 0.0}
+        flags = faults["flags"] if faults else {}
+        now = {"t": plan.start_time}
+
+        def bench_value(name):
+            if name == "bench.watchdog":
+                return 1.0 if wd.engaged else 0.0
+            if name == "bench.status":
+                return status["bench.status"]
+            if name == "bench.time":
+                return now["t"]
+            if name in flags:
+                return flags[name](now["t"])
+            return float(source.seq)
+
+        sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags)
+        if faults:
+            source.drop = _dropper(faults["drops"]["commands"], opts.frame)
+            sender.drop = _dropper(faults["drops"]["states"], opts.frame)
+        b = _Bench(opts, sock, dest, pacer, source, wd, sender, status, faults)
+        cols = list(record) + [c for c in opts.commands if c not in record]
+        # the CSV: the recorded columns, the bench signals, the fault flags, the wall clock
+        extra = [(n, (lambda t, n=n: bench_value(n))) for n in [*BENCH_SIGNALS, *flags]]
+        extra.append(("wall_clock", lambda t: pacer.last_start_wall_ns * 1e-9))
+        observers = []
+        if opts.opcua is not None:
+            b.server = _opcua_server(opts, table, bench_value, flags, out)
+            observers.append((b.server.publisher, b.server.publisher.columns, 1))
+        b.wiring = wire(plan, Recording(out_dir=opts.out, name=f"hil-{opts.target}",
+                                        record=cols, keep=None, memory=False,
+                                        extra_columns=extra, progress=False),
+                        Attachments(
+            manipulators=[source, wd, *(faults["manipulators"] if faults else [])],
+            first_observers=[(_Clock(now), [record[0]], 1),
+                             (sender, sender.columns or [record[0]], 1)],  # (bench only: any)
+            observers=observers, clock=pacer,
+            checkpoint=Checkpointer(opts.checkpoint) if opts.checkpoint else None,
+            resume=opts.resume,
+            checkpoint_options={"bench": opts.target, "parameter_set": pset,
+                                "frame": opts.frame, "commands": list(opts.commands),
+                                "csv_columns": [*cols, *flags],
+                                "output_interval": n_every * opts.frame}))
+    except BaseException:
+        plan.close()
+        raise
+    return b
+
+
+def _opcua_server(opts, table, bench_value, flags, out):
+    from .opcua import ALWAYS, OpcuaServer
+
+    names = list(dict.fromkeys([*opts.commands, *opts.states, *ALWAYS]))
+    units = {**{n: (u, d) for n, (c, u, d, *_r) in table.items()},
+             "bench.time": ("s", "simulation time of the last frame")}
+    signals = [(n, *units[n], n in opts.commands) for n in names]
+    rate = opts.opcua.rate
+    period = 1.0 / rate if rate else opts.frame / opts.factor
+    server = OpcuaServer(opts.opcua, signals, period, out)
+    server.publisher = _Publisher(server, names, bench_value, set(flags) | {"bench.time"})
+    return server
 
 
 def _faults(schedule, table, connected):
@@ -276,79 +346,19 @@ def _dropper(entries, h):
     return drop
 
 
-def _run(ex, opts, sock, dest, pacer, record, n_every, stop, out, err, CsvRecorder,
-         SlaveError, initial, table, faults, pset) -> int:
-    source = CommandSource(sock, opts.commands, initial)
-    wd = Watchdog(source, opts.command_timeout, opts.latch)
-    status = {"bench.status": 0.0}
-    flags = faults["flags"] if faults else {}
-    now = {"t": ex.start_time}
-
-    def bench_value(name):
-        if name == "bench.watchdog":
-            return 1.0 if wd.engaged else 0.0
-        if name == "bench.status":
-            return status["bench.status"]
-        if name == "bench.time":
-            return now["t"]
-        if name in flags:
-            return flags[name](now["t"])
-        return float(source.seq)
-
-    sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags)
-    if faults:
-        source.drop = _dropper(faults["drops"]["commands"], opts.frame)
-        sender.drop = _dropper(faults["drops"]["states"], opts.frame)
-    resume = opts.resume
-    gate = resume.wrap if resume is not None else (lambda o, csv=None: o)
-    ex.add_manipulator(source)
-    ex.add_manipulator(wd)
-    for m in (faults["manipulators"] if faults else []):
-        ex.add_manipulator(m)
-    ex.add_observer(_Clock(now), [record[0]], 1)
-    ex.add_observer(gate(sender), sender.columns or [record[0]], 1)  # (bench only: any)
-    label = f"hil-{opts.target}"
-    cols = list(record) + [c for c in opts.commands if c not in record]
-    csv_rec = CsvRecorder(Path(opts.out) / f"{label}.csv")
-    ex.add_observer(gate(_BenchCsv(csv_rec, bench_value, pacer, list(flags)), csv_rec), cols,
-                    n_every)
-    t_end = ex.start_time + (opts.duration if opts.duration is not None else 1e9 * opts.frame)
-    ckpt = None
-    if opts.checkpoint or resume is not None:
-        from ..app.checkpoint import Checkpointer
-
-        options = {"bench": opts.target, "parameter_set": pset, "frame": opts.frame,
-                   "commands": list(opts.commands), "csv_columns": [*cols, *flags],
-                   "output_interval": n_every * opts.frame}
-        if resume is not None:
-            resume.check(ex, options, t_end)
-        if opts.checkpoint:
-            ckpt = Checkpointer(opts.checkpoint)
-            ckpt.attach(ex, options, csv_rec)
-    server = None
-    if opts.opcua is not None:
-        from .opcua import ALWAYS, OpcuaServer
-
-        names = list(dict.fromkeys([*opts.commands, *opts.states, *ALWAYS]))
-        units = {**{n: (u, d) for n, (c, u, d, *_r) in table.items()},
-                 "bench.time": ("s", "simulation time of the last frame")}
-        signals = [(n, *units[n], n in opts.commands) for n in names]
-        rate = opts.opcua.rate
-        period = 1.0 / rate if rate else opts.frame / opts.factor
-        server = OpcuaServer(opts.opcua, signals, period, out)
-        publisher = server.publisher = _Publisher(server, names, bench_value,
-                                                  set(flags) | {"bench.time"})
-        ex.add_observer(gate(publisher), publisher.columns, 1)
+def _serve(b: _Bench) -> int:
+    """Start the OPC UA server (if any), run the loop, stop the server."""
+    server = b.server
+    if server is not None:
         server.start()
-        source.feed = server.take_commands
+        b.source.feed = server.take_commands
     # the server thread shares the GIL: a switch interval well below --spin bounds how long
     # the frame's thread waits for it when its sleep ends (5 ms by default)
     switch = sys.getswitchinterval()
     if server is not None:
         sys.setswitchinterval(min(switch, 2e-4))
     try:
-        return _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd,
-                     status, sender, csv_rec, t_end, ckpt, resume, server, faults)
+        return _loop(b)
     finally:
         sys.setswitchinterval(switch)
         if server is not None:
@@ -365,6 +375,9 @@ class _Clock:
         pass
 
     def sample(self, t, row):
+        self.now["t"] = t
+
+    def restored(self, t):
         self.now["t"] = t
 
     def finish(self):
@@ -404,8 +417,14 @@ class _Publisher:
         pass
 
 
-def _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd, status,
-          sender, csv_rec, t_end, ckpt, resume, server, faults) -> int:
+def _loop(b: _Bench) -> int:
+    from ..engine.slaves import SlaveError
+
+    ex, opts, sock, dest, pacer = b.wiring.execution, b.opts, b.sock, b.dest, b.pacer
+    source, wd, status, sender, server = b.source, b.watchdog, b.status, b.sender, b.server
+    stop, out, err, faults = b.stop, b.out, b.err, b.faults
+    csv_rec, ckpt, resume = b.wiring.csv, b.wiring.attachments.checkpoint, opts.resume
+    t_end = b.wiring.plan.end_time
     host, port = sock.getsockname()
     print(f"hil: listening on {host}:{port}, states to "
           f"{'auto' if dest is None else f'{dest[0]}:{dest[1]}'}; frame {opts.frame:g} s, "
@@ -440,9 +459,8 @@ def _loop(ex, opts, sock, dest, pacer, stop, out, err, SlaveError, source, wd, s
     gc_was = gc.isenabled()
     t_wall = time.perf_counter()
     try:
-        ex.initialize()
+        b.wiring.start()
         if resume is not None:
-            resume.restore(ex)
             print(f"hil: resumed from {resume.path} at t = {ex.time:g} s", file=out,
                   flush=True)
         gc.collect()
