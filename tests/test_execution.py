@@ -251,3 +251,199 @@ def test_a_closed_execution_refuses_to_run(fmus):
     for call in (ex.step, lambda: ex.simulate_until(1.0), ex.initialize):
         with pytest.raises(RuntimeError, match="closed"):
             call()
+
+
+# --- the engine's declared capabilities -----------------------------------------------------
+
+def test_the_system_answers_which_variables_it_has_once_for_every_caller(fmus):
+    from crane_cosim.engine import load_system
+    from crane_cosim.faults import system_interface
+    from crane_cosim.hil.bench import signal_table
+
+    system = load_system(fmus["SSP"])
+    try:
+        variables = system.variables()
+        swing = variables["crane.payload.swing.y"]
+        assert (swing.component, swing.name, swing.causality, swing.type, swing.unit) == \
+            ("crane", "payload.swing.y", "output", "Real", "rad")
+        assert swing.qualified == "crane.payload.swing.y" and swing.description
+        assert system.connected_inputs() == {f"{c.target}.{c.input}"
+                                             for c in system.connections}
+        assert all(variables[n].causality == "input" for n in system.connected_inputs())
+        table, connected = signal_table(system)                 # the bench's view
+        assert connected == system.connected_inputs()
+        assert {n for n in table if not n.startswith("bench.")} == \
+            {n for n, v in variables.items() if v.type == "Real"}
+    finally:
+        system.close()
+    faults_vars, faults_connected = system_interface(fmus["SSP"])  # the faults' view
+    assert faults_vars == {n: (v.causality, v.type) for n, v in variables.items()}
+    assert faults_connected == connected
+    with Execution.from_ssp(fmus["SSP"], parameter_set="paper-slew-50t") as ex:
+        assert ex.variables() == faults_vars                     # the instantiated slaves'
+        assert ex.connected_inputs() == connected
+        assert ex.connections == system.connections and ex.manipulators == []
+
+
+def timed():
+    """A slave whose state is all in the slave (what save/restore keeps): y = t + h + u."""
+    return {"a": PythonSlave("a", {"u": 0.0}, {"y": 0.0},
+                             lambda t, h, u: {"y": t + h + u["u"]})}, []
+
+
+def test_observers_hear_restored_after_restore_state():
+    class Listener(Recorder):
+        def __init__(self):
+            super().__init__()
+            self.restores = []
+
+        def restored(self, t):
+            self.restores.append(t)
+
+    slaves, conns = timed()
+    ex = Execution(slaves, conns, step=0.5)
+    heard, mem, plain = Listener(), MemoryRecorder(), Recorder()
+    for obs in (heard, mem, plain):
+        ex.add_observer(obs, ["a.y"])
+    ex.add_manipulator(Ramp())
+    with ex:
+        ex.simulate_until(1.0)
+        snap = ex.save_state()
+        blob = {n: s.serialize_state(snap.slaves[n]) for n, s in slaves.items()}
+        ex.simulate_until(2.0)
+        ex.restore_state(snap)
+        assert heard.restores == [1.0] and ex.time == 1.0
+        ex.simulate_until(2.0)
+    # a recorder keeps every sample it was given (the README's example relies on it)
+    assert list(mem.arrays()["time"]) == [0.0, 0.5, 1.0, 1.5, 2.0, 1.5, 2.0]
+    assert [r[0] for r in plain.rows] == [0.0, 0.5, 1.0, 1.5, 2.0, 1.5, 2.0]
+    assert heard.rows == plain.rows
+    assert plain.rows[5:] == plain.rows[3:5]                  # the same future again
+
+    # a fresh execution put into a saved state (a resumed run): the observers start at the
+    # restore, hear it, and see no sample of the start or of the restored time
+    slaves2, conns2 = timed()
+    fresh = Execution(slaves2, conns2, step=0.5)
+    late = Listener()
+    fresh.add_observer(late, ["a.y"])
+    fresh.add_manipulator(Ramp())
+    with fresh:
+        fresh.restore_state(fresh.deserialize_state(snap.time, snap.algorithm, blob,
+                                                    snap.manipulators))
+        assert late.started == ["a.y"] and late.rows == [] and late.restores == [1.0]
+        fresh.simulate_until(2.0)
+    assert late.rows == plain.rows[3:5]
+
+
+def test_stop_ends_simulate_until_at_the_next_step_from_a_hook():
+    slaves, conns = pair()
+    ex = Execution(slaves, conns, step=0.1)
+    ex.add_step_hook(lambda e: e.stop() if e.step_count == 3 else None)
+    with ex:
+        assert ex.simulate_until(1.0) == pytest.approx(0.3)
+        assert ex.simulate_until(0.5) == pytest.approx(0.5)       # the stop was consumed
+        ex.stop()                                  # asked between runs: the next ends at once
+        assert ex.simulate_until(1.0) == pytest.approx(0.5)
+        assert ex.simulate_until(1.0) == pytest.approx(1.0)
+
+
+def test_stop_from_another_thread_ends_a_paced_run():
+    import threading
+    import time
+
+    class Sleepy:                                    # a clock of the script's own: 1 ms a step
+        def start(self, t0, step):
+            pass
+
+        def wait(self, k):
+            time.sleep(0.001)
+
+    for clock in (Sleepy(), None):                  # paced, and the plain loop
+        slaves, conns = pair()
+        if clock is None:
+            slaves["a"]._step = _slow(slaves["a"]._step)
+        ex = Execution(slaves, conns, step=0.01, clock=clock)
+        with ex:
+            threading.Timer(0.1, ex.stop).start()
+            t = ex.simulate_until(1e5)
+        assert 0.0 < t < 100.0 and ex.step_count == round(t / 0.01)
+
+
+def _slow(step):
+    import time
+
+    def slow(t, h, u):
+        time.sleep(0.001)
+        return step(t, h, u)
+    return slow
+
+
+def test_an_injected_algorithm_runs_the_execution():
+    from crane_cosim.engine import FixedStepJacobi
+
+    class Counting(FixedStepJacobi):
+        steps = 0
+
+        def step(self):
+            Counting.steps += 1
+            return super().step()
+
+    def rows(algorithm):
+        slaves, conns = pair()
+        ex = Execution(slaves, conns, step=0.5, algorithm=algorithm)
+        rec = Recorder()
+        ex.add_observer(rec, ["a.y", "b.z"])
+        ex.add_manipulator(Ramp())
+        with ex:
+            ex.simulate_until(2.0)
+        return ex, rec.rows
+
+    ex, counted = rows(Counting)                      # a factory (the class)
+    assert Counting.steps == 4 and isinstance(ex.algorithm, Counting)
+    assert counted == rows(None)[1]                    # FixedStepJacobi, the default
+    slaves, conns = pair()
+    made = Counting(slaves, conns, 0.25)               # an object made for these slaves
+    ex = Execution(slaves, conns, step=0.25, algorithm=made)
+    with ex:
+        ex.simulate_until(1.0)
+    assert ex.algorithm is made and Counting.steps == 8 and ex.time == 1.0
+    with pytest.raises(TypeError, match="not an Algorithm"):
+        Execution(*pair(), step=0.5, algorithm=lambda *a: object())
+
+
+def test_a_manipulator_or_clock_that_declares_a_capability_wrongly_is_refused():
+    class HalfSource:                                # inputs without values
+        def inputs(self):
+            return [("a", "u")]
+
+    class BadFilter:                                 # filter_inputs is not callable
+        filter_inputs = 0.4
+
+        def input_filters(self):
+            return [("a", "u")]
+
+    class HalfState(Ramp):                           # a source with get_state, no set_state
+        def get_state(self):
+            return {}
+
+    class Nothing:
+        pass
+
+    ex = Execution(*pair(), step=0.5)
+    for bad, message in ((HalfSource(), "source capability wrongly .*no values"),
+                         (BadFilter(), "input filter capability wrongly .*not callable"),
+                         (HalfState(), "state capability wrongly .*no set_state"),
+                         (Nothing(), "not a manipulator")):
+        with pytest.raises(TypeError, match=message):
+            ex.add_manipulator(bad)
+    assert ex.manipulators == []
+    ex.add_manipulator(Ramp())                         # a whole capability is fine
+    assert len(ex.manipulators) == 1
+
+    class NoWait:
+        def start(self, t0, step):
+            pass
+
+    with pytest.raises(TypeError, match="not a Clock"):
+        Execution(*pair(), step=0.5, clock=NoWait())
+    ex.close()
