@@ -53,7 +53,6 @@ _LIBCOSIM = textwrap.dedent("""
 def check_ssp(path: Path) -> None:
     """Schema-validate the SSP, check its names against the FMUs (every FMU input and output
     a connector, every connector unit in ``ssd:Units``), and load it in libcosim."""
-    from fmpy import read_model_description
     from fmpy.ssp.ssd import read_ssd
 
     from ..engine.system import load_system
@@ -68,9 +67,10 @@ def check_ssp(path: Path) -> None:
                 if typed.get("unit") and typed.get("unit") not in units:
                     raise RuntimeError(f"SSP connector {c.get('name')}: unit "
                                        f"{typed.get('unit')!r} is not in ssd:Units")
+        variables = system.variables()
         for comp in system.components.values():
-            md = read_model_description(str(comp.fmu))
-            causality = {v.name: v.causality for v in md.modelVariables}
+            causality = {v.name: v.causality for v in variables.values()
+                         if v.component == comp.name}
             missing = [n for n, c in causality.items()
                        if c in ("input", "output") and n not in comp.connectors]
             if missing:

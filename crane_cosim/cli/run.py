@@ -183,22 +183,18 @@ def _cmd_list(a) -> int:
                         "default": name == system.default_parameter_set,
                         "values": {f"{c}.{k}": v for c, d in per.items() for k, v in d.items()}}
             if what in ("variables", None):
-                from fmpy import read_model_description
-
                 doc["variables"] = []
+                variables = list(system.variables().values())
                 for comp in system.components.values():
-                    md = read_model_description(str(comp.fmu))
                     text(f"variables of {comp.name} ({comp.fmu.name}):")
-                    for v in md.modelVariables:
-                        unit = getattr(v, "unit", None) or None
-                        shown = f" [{unit}]" if unit else ""
+                    for v in (v for v in variables if v.component == comp.name):
+                        shown = f" [{v.unit}]" if v.unit else ""
                         text(f"  {comp.name}.{v.name:28s} {v.causality:9s} {v.type:7s}{shown}"
-                             f"  {v.description or ''}")
+                             f"  {v.description}")
                         doc["variables"].append({
-                            "name": f"{comp.name}.{v.name}", "causality": v.causality,
-                            "type": v.type, "unit": unit, "start": v.start,
-                            "min": getattr(v, "min", None), "max": getattr(v, "max", None),
-                            "description": v.description})
+                            "name": v.qualified, "causality": v.causality, "type": v.type,
+                            "unit": v.unit or None, "start": v.start, "min": v.min,
+                            "max": v.max, "description": v.description})
         finally:
             system.close()
     if a.json:
