@@ -153,3 +153,53 @@ def test_envelope_with_one_mass_draws_its_chart(fmus, tmp_path):
                          "--no-progress", "--out", tmp_path / "e", cwd=tmp_path, timeout=600)
     assert rc == 0, lines
     assert (tmp_path / "e" / "envelope.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("t0", [6e75, 1e300, 5e14])
+def test_wind_fmu_refuses_a_start_time_past_its_range_in_one_line(fmus, t0):
+    """Issue 22 item 17: a start time of about 6e75 s or later failed with a raw traceback
+    ("counter must be positive and less than 2**256"); now fmi2ExitInitializationMode
+    refuses it with one message naming the time and the supported range, as for negative
+    times, and the host lives on."""
+    from fmpy.fmi1 import FMICallException
+
+    from fmu_host import Slave
+
+    s = Slave(fmus["Wind"], name=f"late{t0:g}")
+    try:
+        with pytest.raises(FMICallException):
+            s.init(t0=t0)
+        err = s.errors()
+        assert "past the supported range 0 <= t <" in err and f"{t0!r}" in err, err
+        assert "Traceback" not in err and "counter" not in err, err
+    finally:
+        s.fmu.freeInstance()
+    ok = Slave(fmus["Wind"], name="fine").init(t0=4e14)   # inside the range: runs
+    try:
+        ok.fmu.doStep(4e14, 0.01)
+        assert all(v == v for v in ok.out().values())
+    finally:
+        ok.close()
+
+
+def test_summary_peaks_come_from_every_step_whatever_the_output_interval(fmus, tmp_path):
+    """Issue 22 item 11: with --output-interval 15 a 20 s run reported the peaks of its two
+    recorded rows (0.03 / 2.11 deg instead of 0.91 / 3.12) and "to t = 15 s". The peaks are
+    now taken over every communication step: equal, bitwise, to a run recording every step,
+    and the end time is the run's."""
+    import json
+
+    got = {}
+    for interval in ("15", "0.01"):
+        rc, out, lines = cli("run", "paper-slew-50t", "--ssp", fmus["SSP"], "--stop", "20",
+                             "--output-interval", interval, "--no-plots", "--no-progress",
+                             "--out", tmp_path / interval, "--json", cwd=tmp_path)
+        assert rc == 0, lines
+        d = json.loads(out)
+        assert d["reached_s"] == pytest.approx(20.0)
+        got[interval] = {r["quantity"]: r["crane_cosim"] for r in d["summary"]}
+    peaks = [q for q in got["15"] if q.startswith("peak swing")]
+    assert len(peaks) == 2
+    for q in peaks:
+        assert got["15"][q] == got["0.01"][q], q
+    assert got["15"]["peak swing, slewing plane [deg]"] > 1.0      # the slew's swing, not 0

@@ -270,7 +270,7 @@ def test_the_embedded_start_ignores_python_variables_and_the_current_folder(bare
 
 @pytest.mark.parametrize("missing", ["resources/python/lib/python311.zip",
                                      "resources/python/lib/libpython3.11.so.1.0",
-                                     "resources/python/site-packages",
+                                     "resources/python/lib/python3.11/lib-dynload",
                                      "binaries/linux64/Wind-embed.so"])
 def test_a_damaged_runtime_is_refused_naming_what_is_missing(bare_c_host, unzipped, tmp_path,
                                                              missing):
@@ -290,6 +290,34 @@ def test_a_damaged_runtime_is_refused_naming_what_is_missing(bare_c_host, unzipp
         assert re.search(r"status 3 logStatusError\] fmi2Instantiate: .*embedded Python "
                          r"runtime is damaged: " + re.escape(str(target)) + " is missing",
                          r.stderr), report(r)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip"])
+def test_a_damaged_runtime_file_is_refused_naming_it(bare_c_host, unzipped, tmp_path, damage):
+    """Issue 22 item 10: an extension module of the embedded runtime cut to 1000 bytes
+    killed a C host with SIGBUS and no message; a bit flipped in the standard library's zip
+    could load wrong code. fmi2Instantiate checks every runtime file against the record's
+    manifest (size and CRC-32) first: NULL with the file named, in process and out of
+    process, no crash."""
+    copy = tmp_path / "Wind"
+    shutil.copytree(unzipped["Wind"].dir, copy)
+    lib = copy / "resources" / "python" / "lib"
+    if damage == "truncate":
+        target = sorted((lib / f"python{PY}" / "lib-dynload").glob("*.so"))[0]
+        target.write_bytes(target.read_bytes()[:1000])
+        why = "has 1000 bytes"
+    else:
+        target = lib / f"python{PY.replace('.', '')}.zip"
+        data = bytearray(target.read_bytes())
+        data[len(data) // 2] ^= 0x10
+        target.write_bytes(bytes(data))
+        why = "differs from what the build wrote"
+    u = SimpleNamespace(dir=copy, md=unzipped["Wind"].md)
+    for env in ({}, {"CRANE_COSIM_OUT_OF_PROCESS": "1"}):
+        r, _ = c_run(bare_c_host, u, "Wind", env=env, n=5, timeout=60)
+        assert r.returncode == 3 and "fmi2Instantiate failed" in r.stderr, report(r)
+        assert re.search(r"embedded Python runtime is damaged: " + re.escape(str(target))
+                         + " " + why, r.stderr), report(r)
 
 
 def test_a_missing_worker_program_is_refused_naming_it(bare_c_host, unzipped, tmp_path):

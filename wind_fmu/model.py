@@ -161,6 +161,9 @@ TIME_CONSTANT_FACTOR = 10.5
 GBT3811_AIR_DENSITY = 1.25
 
 _INF = math.inf
+#: the largest grid index (t / grid_step) the model takes: 2**53, beyond which the index of a
+#: float time is no longer exact; a later time is refused (``_refuse_time``)
+_U_MAX = 2.0 ** 53
 _ZEROS = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _MASK = (1 << BLOCK_BITS) - 1
 _CACHE_BLOCKS = 2
@@ -475,7 +478,7 @@ class WindModel:
         payload speed)`` [m/s] in the global frame, using the heights last set.
         """
         u = t / self._dt
-        if not (self._lo <= u < _INF):
+        if not (self._lo <= u < _U_MAX):
             self._refuse_time(t)
         n = self._n
         if u >= n + 1:
@@ -510,6 +513,10 @@ class WindModel:
         if tf < 0.0:
             raise Refusal(f"time t = {tf!r} s must be >= 0 (the turbulence grid "
                              f"starts at t = 0)")
+        if tf / self._dt >= _U_MAX:
+            raise Refusal(f"time t = {tf!r} s is past the supported range 0 <= t < "
+                          f"{_U_MAX * self._dt:.6g} s (2**53 grid steps of {self._dt:g} s: "
+                          "beyond, the grid index is no longer exact)")
         raise Refusal(f"time t = {tf!r} s is before the grid point t = "
                          f"{self._n * self._dt!r} s already reached; the wind cannot "
                          f"go back in time: restore a saved state or reset()")

@@ -41,7 +41,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         drives: dict | None = None, seed: int | None = None, progress: bool | None = None,
         plots: bool = False, observers: Sequence = (), manipulators: Sequence = (),
         hooks: Sequence[Callable] = (), clock=None, extra_columns: Sequence = (),
-        checkpoint=None, resume=None) -> RunResult:
+        checkpoint=None, resume=None, peaks: Sequence[str] = ()) -> RunResult:
     """Run ``scenario`` (a name of :data:`~.scenarios.SCENARIOS`, a :class:`Scenario`, or
     None for a bare SSP run with its default parameter set and no drives).
 
@@ -58,6 +58,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     flags). ``checkpoint``: a :class:`~.checkpoint.Checkpointer`; ``resume``: a
     :class:`~.checkpoint.Resume` (the run continues from its state to the stop time; the
     CSV continues the earlier run's when found, ``data`` holds the rows after the resume).
+    ``peaks``: columns whose largest magnitude over every step goes into ``res.peaks``.
 
     A keyword wrapper for scripts over :func:`~.wiring.build_run` (``RunSpec``,
     ``Recording``, ``Attachments``) and :meth:`~.wiring.Wiring.execute`.
@@ -67,7 +68,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
                 stop_time=stop_time, step=step, output_interval=output_interval,
                 overrides=dict(overrides or {}), drives=dict(drives or {}), seed=seed),
         Recording(out_dir=out_dir, name=name, record=record, keep=keep,
-                  extra_columns=extra_columns, progress=progress),
+                  extra_columns=extra_columns, progress=progress, peaks=peaks),
         Attachments(manipulators=manipulators, observers=observers, hooks=hooks,
                     clock=clock, checkpoint=checkpoint, resume=resume))
     res = w.execute()

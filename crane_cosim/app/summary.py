@@ -9,24 +9,37 @@ import numpy as np
 from ..engine.observers import MemoryRecorder
 from .scenarios import Scenario
 
-__all__ = ["summarize", "format_summary", "COLUMNS"]
+__all__ = ["summarize", "format_summary", "COLUMNS", "PEAKS"]
 
 #: the recorded columns the summary reads (all a run must keep in memory for it)
 COLUMNS = ["crane.rope.length", "crane.boom.head.deflection.z", "crane.payload.swing.x",
            "crane.payload.swing.y", "crane.payload.pos.x", "crane.payload.pos.y"]
 
 
+#: the columns whose peaks the summary reports: taken over every communication step
+#: (``run(..., peaks=PEAKS)``), not only the recorded rows
+PEAKS = ["crane.payload.swing.x", "crane.payload.swing.y"]
+
+
 def _peak_deg(data, col):
     return float(np.degrees(np.max(np.abs(data[col]))))
 
 
+def _step_peak(peaks, data, col) -> float:
+    if peaks and col in peaks:
+        return math.degrees(peaks[col][0])
+    return _peak_deg(data, col)
+
+
 def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
-              parameters: dict | None = None, ssp=None) -> list[tuple]:
+              parameters: dict | None = None, ssp=None, peaks: dict | None = None
+              ) -> list[tuple]:
     """Rows ``(quantity, ours, paper model, ADAMS)`` for the quantities the paper reports for
     ``sc``; ``baseline`` is the recorded data of ``sc.baseline`` (the same case without
     wind), needed for the wind increments; ``parameters`` the applied parameter values
     ``{component: {variable: value}}`` and ``ssp`` the system, needed for the static wind
-    shift."""
+    shift; ``peaks`` (``RunResult.peaks``) the peaks over every step, used for the peak
+    rows (the increments compare recorded rows with the baseline's recorded rows)."""
     rows = []
     static = None
     t = data["time"]
@@ -41,9 +54,9 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
             if np.any(rest):
                 ours = 1e3 * float(np.mean(data["crane.boom.head.deflection.z"][rest]))
         elif q == "peak swing, luffing plane [deg]":
-            ours = _peak_deg(data, "crane.payload.swing.x")
+            ours = _step_peak(peaks, data, "crane.payload.swing.x")
         elif q == "peak swing, slewing plane [deg]":
-            ours = _peak_deg(data, "crane.payload.swing.y")
+            ours = _step_peak(peaks, data, "crane.payload.swing.y")
         elif q.startswith("boom-head equilibrium shift") and parameters and ssp:
             static = static or static_wind_response(ssp, parameters)
             ours = 1e3 * static[0]

@@ -39,7 +39,13 @@ import numpy as np
 from ..engine.execution import Execution, split_name
 from ..engine.hints import suggest
 from ..engine.manipulators import InputProfiles
-from ..engine.observers import CsvRecorder, ExtraColumns, MemoryRecorder, Progress
+from ..engine.observers import (
+    CsvRecorder,
+    ExtraColumns,
+    MemoryRecorder,
+    PeakRecorder,
+    Progress,
+)
 from ..engine.ranges import check_ranges
 from ..engine.slaves import SlaveError
 from ..engine.system import System, load_system
@@ -122,7 +128,8 @@ class Recording:
     recorded columns the memory recorder keeps (``"all"``, a list, or None); ``memory``:
     record to memory at all; ``extra_columns``: ``[(name, f(t))]`` appended to the recorded
     rows (fault flags, a bench's signals); ``progress``: a progress bar (None: when stderr
-    is a terminal)."""
+    is a terminal); ``peaks``: columns whose largest magnitude over every communication
+    step the result carries (:attr:`RunResult.peaks`), whatever the recording interval."""
 
     out_dir: str | Path | None = "results"
     name: str | None = None
@@ -131,6 +138,7 @@ class Recording:
     memory: bool = True
     extra_columns: Sequence = ()
     progress: bool | None = None
+    peaks: Sequence[str] = ()
 
 
 @dataclass
@@ -274,6 +282,8 @@ class RunResult:
     columns: list[str] = field(default_factory=list)   # what was recorded
     start_time: float = 0.0
     ssp: Path | None = None                            # the system run
+    end_time: float | None = None                      # the time the execution reached
+    peaks: dict = field(default_factory=dict)          # {column: (max |value|, t)}
 
     @property
     def ok(self) -> bool:
@@ -290,7 +300,7 @@ class Wiring:
     """A configured run: the :class:`~crane_cosim.engine.Execution` (owned: use ``with
     wiring:`` or :meth:`execute`, which close it), its plan, the recorders (``memory``,
     ``csv``, None when not recorded), the recorded ``columns``, the ``label`` (the CSV's
-    stem) and the ``options`` a checkpoint keeps."""
+    stem), the ``options`` a checkpoint keeps and the ``peaks`` recorder (or None)."""
 
     execution: Execution
     plan: RunPlan
@@ -301,6 +311,7 @@ class Wiring:
     options: dict | None
     attachments: Attachments
     started_wall: float = 0.0
+    peaks: PeakRecorder | None = None
 
     def start(self) -> None:
         """Initialise the execution, or put it into the resumed checkpoint's state."""
@@ -340,7 +351,8 @@ class Wiring:
                          self.plan.stop, reached, error,
                          time.perf_counter() - self.started_wall, ex.step_count,
                          parameters=ex.parameters, columns=self.columns,
-                         start_time=ex.start_time, ssp=self.plan.ssp)
+                         start_time=ex.start_time, ssp=self.plan.ssp, end_time=ex.time,
+                         peaks=self.peaks.peaks if self.peaks is not None else {})
 
     def __enter__(self) -> "Wiring":
         return self
@@ -425,6 +437,11 @@ def _wire(ex, plan, recording, attach, sc, t_wall) -> Wiring:
         csv_rec = CsvRecorder(Path(recording.out_dir) / f"{label}.csv")
         ex.add_observer(relabel(ExtraColumns(csv_rec, extra) if extra else csv_rec),
                         [names[c] for c in cols], plan.every)
+    peaks = None
+    if recording.peaks:                          # every step: no peak between rows is lost
+        peaks = PeakRecorder()
+        plabels = {system_name(c, ex.slaves): c for c in recording.peaks}
+        ex.add_observer(Relabel(peaks, plabels), list(plabels), 1)
     for obs, ocols, oevery in attach.observers:
         ex.add_observer(obs, ocols, oevery)
     for hook in attach.hooks:
@@ -449,7 +466,7 @@ def _wire(ex, plan, recording, attach, sc, t_wall) -> Wiring:
     if show:
         ex.add_observer(Progress(ex.start_time, ex.start_time + plan.stop, label, True),
                         [names[c] for c in cols[:1]], max(plan.every, round(1.0 / plan.spec.step)))
-    return Wiring(ex, plan, mem, csv_rec, cols, label, options, attach, t_wall)
+    return Wiring(ex, plan, mem, csv_rec, cols, label, options, attach, t_wall, peaks)
 
 
 def build_run(spec: RunSpec, recording: Recording | None = None,

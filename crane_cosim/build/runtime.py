@@ -40,6 +40,7 @@ import subprocess
 import sys
 import sysconfig
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -464,6 +465,10 @@ def collect_runtime(work: Path, found: Found) -> Runtime:
         f"home={RUNTIME_DIR}",
         # leaves first: a library is loaded after those it needs
         *[f"preload={lib}/{n}" for n in reversed(list(deps))],
+        # the manifest the loader checks before it loads anything (fmi2_loader.c
+        # check_manifest): every file with its size and CRC-32 (zlib's, as a zip's)
+        *[f"file={len(data)} {zlib.crc32(data):08x} {rel}"
+          for rel, data in sorted(rt_files.items())],
     ]
     return Runtime(ver, np_version, rt_files, record)
 

@@ -18,7 +18,7 @@ from ._common import (
 
 def _cmd_run(a) -> int:
     from ..app.run import run
-    from ..app.summary import COLUMNS
+    from ..app.summary import COLUMNS, PEAKS
     from ..engine.files import check_stem, writable_file, writable_folder
 
     # everything that names a file is checked before anything loads or runs
@@ -54,12 +54,13 @@ def _cmd_run(a) -> int:
                   seed=a.seed, plots=not a.no_plots,
                   progress=None if not a.no_progress else False, hooks=[intr.hook],
                   manipulators=manipulators, extra_columns=extra, checkpoint=checkpoint,
-                  resume=resume)
+                  resume=resume, peaks=PEAKS if scenario is not None else ())
     if resume is not None and resume.note:
         print(f"crane-cosim: resume: {resume.note}", file=sys.stderr)
-    rate = (res.reached - res.start_time) / res.wall_time if res.wall_time > 0 else math.nan
+    end = res.end_time if res.end_time is not None else res.reached
+    rate = (end - res.start_time) / res.wall_time if res.wall_time > 0 else math.nan
     report = {"schema": RUN_SCHEMA, "scenario": res.scenario, "steps": res.steps,
-              "step_s": a.step, "start_time_s": res.start_time, "reached_s": res.reached,
+              "step_s": a.step, "start_time_s": res.start_time, "reached_s": end,
               "wall_s": res.wall_time, "csv": str(res.csv) if res.csv else None,
               "plots": [str(p) for p in res.plots], "checkpoint": None, "status": "done",
               "refusal": None, "summary": None}
@@ -69,7 +70,7 @@ def _cmd_run(a) -> int:
                                 "bytes": checkpoint.size}
         text(f"checkpoint: {checkpoint.path} (t = {checkpoint.time:g} s, "
              f"{checkpoint.size / 1024:.1f} KiB)")
-    text(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {res.reached:g} s in "
+    text(f"{res.scenario}: {res.steps} steps of {a.step:g} s to t = {end:g} s in "
          f"{res.wall_time:.1f} s wall ({rate:.0f}x real time)")
     if res.csv:
         text(f"results: {res.csv}")
@@ -122,7 +123,8 @@ def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:
         else:
             note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
                     "increments over the windless case)")
-    rows = summarize(sc, res.data, baseline, res.parameters, res.ssp)
+    rows = summarize(sc, res.data, baseline, res.parameters, res.ssp,
+                     res.peaks if resume is None else None)
     report["summary"] = [{"quantity": q, "crane_cosim": None if ours != ours else ours,
                           "paper": paper, "adams": adams} for q, ours, paper, adams in rows]
     report["note"] = note or None

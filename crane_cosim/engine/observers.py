@@ -17,7 +17,8 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Observer", "RestoreListener", "CsvRecorder", "MemoryRecorder", "Progress",
+__all__ = ["Observer", "RestoreListener", "CsvRecorder", "MemoryRecorder", "PeakRecorder",
+           "Progress",
            "ExtraColumns", "read_csv"]
 
 
@@ -180,6 +181,38 @@ class CsvRecorder:
                 os.unlink(self._part)
         except Exception:  # noqa: BLE001
             pass
+
+
+class PeakRecorder:
+    """The largest magnitude of each observed column over every sample it is given (observe
+    it every step: a peak between recorded rows is not lost), with its time. ``peaks``:
+    ``{column: (max |value|, t)}``; a restore keeps the peaks so far (a resumed run's peak
+    is over the part after the resume)."""
+
+    def __init__(self):
+        self.columns: list[str] = []
+        self._max: list[float] = []
+        self._at: list[float] = []
+
+    def start(self, columns):
+        self.columns = list(columns)
+        self._max = [-1.0] * len(self.columns)
+        self._at = [math.nan] * len(self.columns)
+
+    def sample(self, t, row):
+        m = self._max
+        for i, v in enumerate(row):
+            a = abs(v)
+            if a > m[i]:
+                m[i] = a
+                self._at[i] = t
+
+    def finish(self):
+        pass
+
+    @property
+    def peaks(self) -> dict[str, tuple[float, float]]:
+        return {c: (m, t) for c, m, t in zip(self.columns, self._max, self._at) if m >= 0}
 
 
 class MemoryRecorder:

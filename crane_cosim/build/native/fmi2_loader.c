@@ -58,6 +58,7 @@
 #pragma GCC diagnostic ignored "-Wformat-truncation"
 
 #define MAX_DIRS 16
+#define MAX_FILES 1024             /* manifest entries of an embedded runtime */
 #define ERRLEN 4096
 
 typedef struct {
@@ -73,6 +74,9 @@ typedef struct {
     size_t n_stdlib_dirs;
     char *preload[MAX_DIRS];       /* bundled libraries to load before libpython */
     size_t n_preload;
+    char *files[MAX_FILES];        /* the runtime's manifest: "SIZE HASH PATH" (PATH relative
+                                      to the resources folder), checked before it is used */
+    size_t n_files;
     int lib_env, home_env, path_env;   /* set by CRANE_COSIM_PYTHON_LIB, _HOME, _PATH */
 } config;
 
@@ -183,6 +187,7 @@ static void free_config(config *cfg)
     free_list(cfg->site_dirs, &cfg->n_site_dirs);
     free_list(cfg->stdlib_dirs, &cfg->n_stdlib_dirs);
     free_list(cfg->preload, &cfg->n_preload);
+    free_list(cfg->files, &cfg->n_files);
 }
 
 /* append d[0:len] to list, relative to base unless absolute (base NULL: as is) */
@@ -241,6 +246,10 @@ static int read_config(const char *path, const char *resources, config *cfg, cha
             add_path(cfg->stdlib_dirs, &cfg->n_stdlib_dirs, resources, val, strlen(val));
         else if (!strcmp(key, "preload"))
             add_path(cfg->preload, &cfg->n_preload, resources, val, strlen(val));
+        else if (!strcmp(key, "file") && cfg->n_files < MAX_FILES) {
+            char *s = strdup(val);
+            if (s) cfg->files[cfg->n_files++] = s;
+        }
     }
     fclose(f);
     if (!cfg->version[0]) {
@@ -324,6 +333,71 @@ static int env_flag(const char *name)
 {
     const char *v = getenv(name);
     return v && *v && strcmp(v, "0") != 0;
+}
+
+/* CRC-32 (IEEE 802.3, zlib's and a zip's) of a file's bytes: the manifest's check finds a
+ * truncated, grown or altered file; it is no defence against a deliberate forgery, which
+ * could rewrite the record as well. -1 on a read error */
+static int crc32_file(const char *path, unsigned long *out)
+{
+    static unsigned long table[256];
+    static int ready = 0;
+    if (!ready) {                    /* (idempotent: a race writes the same values) */
+        for (unsigned long i = 0; i < 256; i++) {
+            unsigned long c = i;
+            for (int k = 0; k < 8; k++) c = c & 1 ? 0xEDB88320UL ^ (c >> 1) : c >> 1;
+            table[i] = c;
+        }
+        ready = 1;
+    }
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return -1;
+    unsigned long c = 0xFFFFFFFFUL;
+    unsigned char buf[1 << 16];
+    ssize_t got;
+    while ((got = read(fd, buf, sizeof buf)) > 0)
+        for (ssize_t i = 0; i < got; i++) c = table[(c ^ buf[i]) & 0xFF] ^ (c >> 8);
+    close(fd);
+    if (got < 0) return -1;
+    *out = (c ^ 0xFFFFFFFFUL) & 0xFFFFFFFFUL;
+    return 0;
+}
+
+/* every file of the runtime's manifest present with its recorded size and hash: a damaged
+ * file (a truncated extension module would kill the host with SIGBUS once mapped) is
+ * named before anything of the runtime is loaded */
+static int check_manifest(const config *cfg, const char *resources, char *err, size_t n)
+{
+    for (size_t i = 0; i < cfg->n_files; i++) {
+        unsigned long long size = 0;
+        unsigned long hash = 0, got = 0;
+        int off = 0;
+        if (sscanf(cfg->files[i], "%llu %lx %n", &size, &hash, &off) != 2 || !off) {
+            snprintf(err, n, "the FMU's runtime record has a bad file line '%s'",
+                     cfg->files[i]);
+            return -1;
+        }
+        char path[PATH_MAX + 64];
+        snprintf(path, sizeof path, "%s/%s", resources, cfg->files[i] + off);
+        struct stat st;
+        if (stat(path, &st) != 0) {
+            snprintf(err, n, "the FMU's embedded Python runtime is damaged: %s is missing "
+                     "(%s)", path, strerror(errno));
+            return -1;
+        }
+        if ((unsigned long long)st.st_size != size) {
+            snprintf(err, n, "the FMU's embedded Python runtime is damaged: %s has %lld "
+                     "bytes, the build wrote %llu (unzip the FMU again)", path,
+                     (long long)st.st_size, size);
+            return -1;
+        }
+        if (crc32_file(path, &got) != 0 || got != hash) {
+            snprintf(err, n, "the FMU's embedded Python runtime is damaged: %s differs from "
+                     "what the build wrote (unzip the FMU again)", path);
+            return -1;
+        }
+    }
+    return 0;
 }
 
 /* a damaged embedded runtime: the first missing piece, named; 0 if complete. What the
@@ -492,6 +566,7 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
         }
         if (portable(&cfg)) {
             if (check_runtime(&cfg, impl_path, embed_path, err, n) != 0 ||
+                (!cfg.home_env && check_manifest(&cfg, resources, err, n) != 0) ||
                 preload(&cfg, err, n) != 0)
                 goto out;
             start_embedded = 1;
