@@ -29,9 +29,9 @@ def _cmd_run(a) -> int:
         dup = sorted({c for c in record if record.count(c) > 1})
         if dup:
             raise UsageError(f"--record: {', '.join(dup)} named more than once")
-    if a.checkpoint:
-        writable_file(a.checkpoint, "--checkpoint")
     out = writable_folder(a.out, "--out")
+    if a.checkpoint:                               # (it may be inside --out)
+        writable_file(a.checkpoint, "--checkpoint")
     overrides = {}
     for item in a.set or []:
         name, eq, text = item.partition("=")

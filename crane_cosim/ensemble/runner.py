@@ -7,7 +7,8 @@ communication step. Nothing here imports
 ``crane_fmu`` or ``wind_fmu``: the FMUs bring their own (compiled) copies into the process.
 
 A refusal of the model (a :class:`~crane_cosim.engine.SlaveError`) is a result: ``refused`` true,
-``reason`` the component's message, the metrics over the steps reached.
+``reason`` the component's message, the metrics over the steps reached; so is a value
+outside its FMU's declared range, refused before the run (no step, NaN metrics).
 """
 
 from __future__ import annotations
@@ -95,6 +96,7 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
     names) and ``output_interval`` (s, default 0.05): the row's ``signals`` then holds those
     recorded columns and ``time`` as numpy arrays (what a calibration compares)."""
     from ..app.wiring import Attachments, Recording, RunSpec, build_run
+    from ..engine.ranges import RangeError
 
     metrics = Metrics(sample["step"])
     record = sample.get("record")
@@ -110,16 +112,25 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
         return True
 
     try:
-        res = build_run(
-            RunSpec(scenario=sample["scenario"], ssp=ssp,
-                    parameter_set=sample["parameter_set"], stop_time=sample["stop"],
-                    step=sample["step"], output_interval=sample.get("output_interval", 0.05),
-                    overrides=dict(sample["overrides"] or {}),
-                    drives=dict(sample["drives"] or {})),
-            Recording(out_dir=tmp, name=sample["id"], record=record,
-                      keep="all" if record else None, progress=False),
-            Attachments(observers=[(metrics, Metrics.COLUMNS, 1)],
-                        hooks=[watch] if hooks else ())).execute()
+        try:
+            wiring = build_run(
+                RunSpec(scenario=sample["scenario"], ssp=ssp,
+                        parameter_set=sample["parameter_set"], stop_time=sample["stop"],
+                        step=sample["step"],
+                        output_interval=sample.get("output_interval", 0.05),
+                        overrides=dict(sample["overrides"] or {}),
+                        drives=dict(sample["drives"] or {})),
+                Recording(out_dir=tmp, name=sample["id"], record=record,
+                          keep="all" if record else None, progress=False),
+                Attachments(observers=[(metrics, Metrics.COLUMNS, 1)],
+                            hooks=[watch] if hooks else ()))
+        except RangeError as e:
+            # a value outside its FMU's declared range: refused before anything ran, a
+            # result as a refusal of the model is (no step, no metric)
+            return {"sample_id": sample["id"], **sample["values"], "seed": sample["seed"],
+                    **metrics.values(), "refused": True, "reason": str(e),
+                    "wall_s": time.perf_counter() - t0}
+        res = wiring.execute()
         wall = time.perf_counter() - t0
         row = {"sample_id": sample["id"], **sample["values"], "seed": sample["seed"],
                **metrics.values(), "refused": res.error is not None,
