@@ -19,9 +19,11 @@ theme:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Installing (wheel, caches): install.md
   - The model: model.md
   - The FMUs: fmus.md
   - CraneWind.fmu (coupled): cranewind.md
+  - FMU metadata and SSP sets: fmus-metadata.md
   - Master and scripting: master.md
   - Examples: examples.md
   - Faults: faults.md

@@ -244,7 +244,8 @@ def test_beside_cranefmu_in_one_process_the_crane_is_the_same(fmus):
     """Crane.fmu and CraneWind.fmu in one fmpy process (they bundle the same crane_fmu):
     without wind the coupled crane is Crane.fmu's, bitwise."""
     crane = Slave(fmus["Crane"], name="crane").init(reals={"payload.mass": 10e3})
-    cw = open_cranewind(fmus["CraneWind"], {"crane.payload.mass": 10e3})
+    cw = open_cranewind(fmus["CraneWind"], {"crane.payload.mass": 10e3,
+                                            "wind.mean.speed": 0.0})    # (default: 10 m/s)
     names = [n for n in crane.outputs]
     try:
         for k in range(200):
@@ -326,7 +327,7 @@ def test_libcosim_gives_the_same_outputs(fmus):
 def test_c_host_gives_the_same_outputs(fmus, tmp_path):
     import sysconfig
 
-    from test_fmu_hosts import C_ENV, compile_c_host, run_c_host
+    from fmu_host import C_ENV, compile_c_host, run_c_host
 
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         pytest.skip("no shared libpython")
