@@ -30,7 +30,8 @@ def _cmd_run(a) -> int:
         if dup:
             raise UsageError(f"--record: {', '.join(dup)} named more than once")
     out = writable_folder(a.out, "--out")
-    if a.checkpoint:                               # (it may be inside --out)
+    if a.checkpoint and not (Path(a.checkpoint).parent.resolve() == out.resolve()
+                             and not out.exists()):   # inside --out, made by the run
         writable_file(a.checkpoint, "--checkpoint")
     overrides = {}
     for item in a.set or []:

@@ -8,8 +8,8 @@ and TOML input files.
   atomically;
 * :func:`zip_bytes` -- a zip file's bytes, or a folder (an unpacked SSP) zipped in memory;
 * :func:`check_stem`, :func:`writable_folder`, :func:`writable_file` -- a result name that
-  stays inside its folder, an output folder and a file location checked before a run
-  starts, each problem one line naming the option;
+  stays inside its folder, an output folder and a file location checked (not made) before
+  a run starts, each problem one line naming the option;
 * :func:`read_toml` and :class:`SpecError` -- a TOML input file (a sweep or calibration spec,
   a fault schedule) read into a dict; every problem one line naming the file and, where
   there is one, the line (TOML syntax) or the key (:meth:`SpecError.at`).
@@ -177,17 +177,23 @@ def check_stem(name: str, what: str) -> str:
 
 
 def writable_folder(path: str | Path, what: str) -> Path:
-    """``path`` as an output folder: made if missing, refused in one line naming ``what``
-    if it is a file, cannot be made or is not writable."""
+    """``path`` as an output folder, checked and not made (nothing is written before a run
+    starts): refused in one line naming ``what`` if it is a file, if a part of it is a
+    file, or if it (or, when missing, the nearest folder above it that exists) is not
+    writable."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{what} {path}: not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"{what} {path}: cannot make the folder ({e.strerror})") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise ValueError(f"{what} {path}: not writable")
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ValueError(f"{what} {path}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"{what} {path}: not writable" + ("" if probe == path else
+                                                          f" ({probe} is not)"))
     return path
 
 
@@ -199,6 +205,8 @@ def writable_file(path: str | Path, what: str) -> Path:
         raise ValueError(f"{what} {path}: is a folder; give a file name")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
+        if folder.exists():
+            raise ValueError(f"{what} {path}: {folder} is not a folder")
         raise ValueError(f"{what} {path}: no folder {folder}")
     if not os.access(folder, os.W_OK | os.X_OK) or (path.exists()
                                                      and not os.access(path, os.W_OK)):
