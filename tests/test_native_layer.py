@@ -62,8 +62,10 @@ def test_fmus_carry_the_native_layer_and_the_python_record(fmus, unzipped, name)
     assert rec["version"] == [f"{sys.version_info.major}.{sys.version_info.minor}"]
     assert rec["guid"] == [md.guid]
     if rec.get("kind") == ["portable"]:      # issue 10: the embedded runtime, relative paths
-        for key in ("home", "libpython", "site"):
+        # (a site folder only where packages are carried: the lean FMUs carry none)
+        for key in ("home", "libpython", "stdlib", *(["site"] if "site" in rec else [])):
             assert rec[key] and not any(v.startswith("/") for v in rec[key]), rec
+        assert "numpy" not in rec.get("package", [""])[0], rec
         assert (unzipped[name][0] / "resources" / rec["libpython"][0]).is_file()
     else:                                    # --host-python: the build's own Python
         assert rec["home"] == [sys.base_prefix]
@@ -135,8 +137,9 @@ def test_c_host_twenty_runs_exit_0_with_fmpys_outputs(c_host, fmus, unzipped, na
 
 
 def test_c_host_without_its_python_fails_cleanly_with_a_message(c_host, unzipped, tmp_path):
-    """A missing libpython, a missing home, a wrong version in the record and a wrong site
-    path: fmi2Instantiate returns NULL (host exit 3) with the reason in the log; no crash."""
+    """A missing libpython, a missing home and a wrong version in the record:
+    fmi2Instantiate returns NULL (host exit 3) with the reason in the log; no crash. A
+    wrong site path does not matter to an FMU that carries no third-party package."""
     d, md = unzipped["Wind"]
     n, params, inputs = C_CASES["Wind"]
 
@@ -151,8 +154,10 @@ def test_c_host_without_its_python_fails_cleanly_with_a_message(c_host, unzipped
     assert "CRANE_COSIM_PYTHON_LIB" in err
     err = run({"CRANE_COSIM_PYTHON_HOME": "/nonexistent"})
     assert "Python home '/nonexistent' has no standard library" in err
-    err = run({"CRANE_COSIM_PYTHON_PATH": "/nonexistent"})       # no numpy there
-    assert "ModuleNotFoundError" in err and "Traceback" in err
+    # a wrong site path: the lean FMU imports nothing from one (no numpy), so it runs
+    r, _, _ = run_c_host(c_host, d, md, 5, params, inputs, [],
+                         env={**C_ENV, "CRANE_COSIM_PYTHON_PATH": "/nonexistent"})
+    assert r.returncode == 0, (r.returncode, r.stderr)
     copy = tmp_path / "Wind"
     shutil.copytree(d, copy)
     cfg = copy / RECORD

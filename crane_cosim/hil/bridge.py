@@ -215,13 +215,19 @@ class Sessions:
         self.timeout = float(timeout)
         self.last: dict = {}             # addr -> (seq, t of the last applied)
 
-    def accept(self, addr, seq: int, t: float) -> bool:
+    def newer(self, addr, seq: int, t: float) -> bool:
+        """Whether ``seq`` from ``addr`` at ``t`` is newer than its session's last (True for
+        a sender without a live session); records nothing."""
         got = self.last.get(addr)
         if got is not None and t - got[1] < self.timeout:
-            delta = (seq - got[0]) & self.MASK
-            if not 0 < delta < self.HALF:
-                return False
-        elif got is None and len(self.last) >= self.LIMIT:
+            return 0 < (seq - got[0]) & self.MASK < self.HALF
+        return True
+
+    def accept(self, addr, seq: int, t: float) -> bool:
+        """:meth:`newer`, and if so ``seq`` recorded as the session's last."""
+        if not self.newer(addr, seq, t):
+            return False
+        if addr not in self.last and len(self.last) >= self.LIMIT:
             self._forget(t)
         self.last[addr] = (seq, t)
         return True
@@ -291,12 +297,13 @@ class CommandSource:
                 if not self.peers.allows(addr):
                     raise BadDatagram("peer")
                 seq, values = unpack_command(data, self.n)
+                if not self.sessions.newer(addr, seq, self._t):
+                    raise BadDatagram("stale")
                 if self.ranges is not None:
                     for v, (lo, hi) in zip(values, self.ranges):
                         if not lo <= v <= hi:
                             raise BadDatagram("range")
-                if not self.sessions.accept(addr, seq, self._t):
-                    raise BadDatagram("stale")
+                self.sessions.accept(addr, seq, self._t)
             except BadDatagram as e:
                 self.dropped[e.reason] += 1
                 continue
