@@ -113,6 +113,29 @@ seed = 2
     assert not list(tmp_path.glob(".ck.tmp-*"))
 
 
+def _interrupted(args, ck, signals):
+    """``crane-cosim ARGS`` sent ``signals`` (10 ms apart) once its first checkpoint ``ck``
+    exists: ``(exit status, stdout, stderr)``; skips if the run ended first."""
+    p = subprocess.Popen(EXE + [str(a) for a in args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not ck.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for i, sig in enumerate(signals):
+            if i:
+                time.sleep(0.01)
+            p.send_signal(sig)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    if p.returncode == 0:
+        pytest.skip("the run ended before it could be interrupted (a very fast machine)")
+    return p.returncode, out, err
+
+
 def test_sigint_writes_the_checkpoint_at_the_interruption_and_resume_continues(fmus,
                                                                                 tmp_path):
     common = ["paper-wind-10t", "--set", "wind.onset.time=20", "--ssp", fmus["SSP"],
@@ -121,21 +144,8 @@ def test_sigint_writes_the_checkpoint_at_the_interruption_and_resume_continues(f
     ck = tmp_path / "ck"
     args = ["run", *common, "--out", tmp_path / "part", "--checkpoint", ck,
             "--checkpoint-every", 10]
-    p = subprocess.Popen(EXE + [str(a) for a in args],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while not ck.exists() and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    if p.returncode == 0:
-        pytest.skip("the run ended before it could be interrupted (a very fast machine)")
-    assert p.returncode == 130, err
+    rc, out, err = _interrupted(args, ck, [signal.SIGINT])
+    assert rc == 130, err
     with zipfile.ZipFile(ck) as z:
         t = json.loads(z.read("checkpoint.json"))["time"]
     assert 10.0 <= t < 600.0 and f"checkpoint: {ck} (t = {t:g} s" in out and "interrupted" in err
@@ -237,23 +247,8 @@ def test_a_second_sigterm_during_the_graceful_stop_is_counted_not_acted_on(fmus,
     args = ["run", "paper-wind-10t", "--ssp", fmus["SSP"], "--no-plots", "--no-progress",
             "--name", "r", "--stop", 600, "--out", tmp_path, "--checkpoint", ck,
             "--checkpoint-every", 5]
-    p = subprocess.Popen(EXE + [str(a) for a in args],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while not ck.exists() and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        p.send_signal(signal.SIGTERM)
-        time.sleep(0.01)
-        p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    if p.returncode == 0:
-        pytest.skip("the run ended before it could be interrupted (a very fast machine)")
-    assert p.returncode == 143, err
+    rc, out, err = _interrupted(args, ck, [signal.SIGTERM, signal.SIGTERM])
+    assert rc == 143, err
     t = read_checkpoint(ck).time
     assert f"checkpoint: {ck} (t = {t:g} s" in out, out
     rows = read_csv(tmp_path / "r.csv")["time"]

@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..app.profiles import is_profile_word
-from ..engine.files import SpecError, read_spec
+from ..engine.files import SpecError, read_spec_table
 from ..ensemble.spec import DRIVE_KEYS, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
@@ -164,19 +164,9 @@ def _finite(v) -> bool:
 
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec (a file, or an already-parsed dict) and check its shape."""
-    data, path, where = read_spec(source, name)
-
-    def err(key, msg):
-        return SpecError.at(where, key, msg)
-
-    unknown = sorted(set(data) - _TOP)
-    if unknown:
-        raise err(unknown[0], f"unknown key; valid: {sorted(_TOP)}")
-    spec = Spec(name=str(data.get("name") or name or (path.stem if path else "calibration")),
-                path=path)
-    for key in ("name", "ssp"):
-        if key in data and not (isinstance(data[key], str) and data[key].strip()):
-            raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    data, path, err, spec_name = read_spec_table(source, name, _TOP, ("name", "ssp"),
+                                                 "calibration")
+    spec = Spec(name=spec_name, path=path)
     spec.ssp = data.get("ssp")
     for key in ("step", "output_interval"):
         if key in data:

@@ -25,7 +25,8 @@ import zipfile
 from pathlib import Path
 from typing import IO, Callable
 
-__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec", "SpecError",
+__all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec",
+           "read_spec_table", "SpecError",
            "check_stem", "writable_folder", "writable_file"]
 
 
@@ -162,6 +163,27 @@ def read_spec(source: str | Path | dict, name: str | None = None,
         return source, None, name or "spec"
     path = Path(source)
     return read_toml(path, error), path, str(path)
+
+
+def read_spec_table(source: str | Path | dict, name: str | None, top: set[str],
+                    strings: tuple[str, ...], default: str):
+    """The common start of a spec's parse: ``(data, path, err, spec name)`` -- the table
+    (:func:`read_spec`), ``err(key, msg)`` making the :class:`SpecError` that names the file
+    and the key; refused here: a key not in ``top``, a key of ``strings`` that is not a
+    non-empty string. The spec's name is its ``name`` key, else ``name``, else the file's
+    stem, else ``default``."""
+    data, path, where = read_spec(source, name)
+
+    def err(key, msg):
+        return SpecError.at(where, key, msg)
+
+    unknown = sorted(set(data) - top)
+    if unknown:
+        raise err(unknown[0], f"unknown key; valid: {sorted(top)}")
+    for key in strings:
+        if key in data and not (isinstance(data[key], str) and data[key].strip()):
+            raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    return data, path, err, str(data.get("name") or name or (path.stem if path else default))
 
 
 def check_stem(name: str, what: str) -> str:

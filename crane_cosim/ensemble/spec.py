@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..app.profiles import is_profile_word
-from ..engine.files import SpecError, check_stem, read_spec
+from ..engine.files import SpecError, check_stem, read_spec_table
 
 __all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS",
            "MAX_SAMPLES"]
@@ -97,19 +97,9 @@ def _int(v) -> bool:
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec file (or an already-parsed dict) and check its shape: known keys, types,
     non-empty lists, ordered bounds. The keys' meaning is checked by :func:`validate_spec`."""
-    data, path, where = read_spec(source, name)
-
-    def err(key, msg):
-        return SpecError.at(where, key, msg)
-
-    unknown = sorted(set(data) - _TOP)
-    if unknown:
-        raise err(unknown[0], f"unknown key; valid: {sorted(_TOP)}")
-    spec = Spec(name=str(data.get("name") or name or (path.stem if path else "sweep")),
-                path=path)
-    for key in ("scenario", "parameter_set", "ssp", "name"):
-        if key in data and not (isinstance(data[key], str) and data[key].strip()):
-            raise err(key, f"must be a non-empty string, got {data[key]!r}")
+    data, path, err, spec_name = read_spec_table(
+        source, name, _TOP, ("scenario", "parameter_set", "ssp", "name"), "sweep")
+    spec = Spec(name=spec_name, path=path)
     try:
         check_stem(spec.name, "name")            # results/<name>/: never outside results/
     except ValueError as e:
