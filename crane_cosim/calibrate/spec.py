@@ -66,7 +66,7 @@ from pathlib import Path
 
 from ..app.profiles import is_profile_word
 from ..engine.files import SpecError, read_spec_table
-from ..ensemble.spec import DRIVE_KEYS, parameter_types
+from ..ensemble.spec import DRIVE_KEYS, parameter_type, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
            "validate_spec", "UNITS", "FEATURES"]
@@ -401,18 +401,7 @@ def validate_spec(spec: Spec, system) -> None:
                            for v in md.modelVariables}
 
     def check_param(label, key):
-        comp, _, var = key.partition(".")
-        if comp not in types or not var:
-            raise err(label, f"unknown parameter: no component {comp!r}; components: "
-                      f"{sorted(types)}")
-        if var not in types[comp]:
-            import difflib
-
-            close = difflib.get_close_matches(var, types[comp], n=3)
-            hint = f"; did you mean {', '.join(f'{comp}.{c}' for c in close)}?" if close \
-                else f"; {comp}'s parameters: {sorted(types[comp])}"
-            raise err(label, f"unknown parameter {key!r}{hint}")
-        return types[comp][var]
+        return parameter_type(types, key, label, err)
 
     for p in spec.parameters:
         typ = check_param(f'[parameters."{p.key}"]', p.key)

@@ -36,7 +36,7 @@ from ..app.profiles import is_profile_word
 from ..engine.files import SpecError, check_stem, read_spec_table
 
 __all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS",
-           "MAX_SAMPLES"]
+           "MAX_SAMPLES", "parameter_type"]
 
 #: the most samples one spec may ask for (grid size x lhs n x seeds): a sweep of more is
 #: refused before anything is allocated; split it into several specs (their results folders
@@ -245,19 +245,8 @@ def validate_spec(spec: Spec, system) -> None:
     types = parameter_types(system)
 
     def coerce(table, key, value):
-        comp, _, var = key.partition(".")
         label = f'[{table}] "{key}"' if table else key
-        if comp not in types or not var:
-            raise err(label, f"unknown parameter: no component {comp!r}; components: "
-                      f"{sorted(types)}")
-        if var not in types[comp]:
-            import difflib
-
-            close = difflib.get_close_matches(var, types[comp], n=3)
-            hint = f"; did you mean {', '.join(f'{comp}.{c}' for c in close)}?" if close \
-                else f"; {comp}'s parameters: {sorted(types[comp])}"
-            raise err(label, f"unknown parameter {key!r}{hint}")
-        typ = types[comp][var]
+        typ = parameter_type(types, key, label, err)
         if typ == "Real" and _num(value):
             return float(value)
         if typ == "Integer" and _int(value):
@@ -307,3 +296,21 @@ def _bounded(err, key, count: int) -> None:
     if count > MAX_SAMPLES:
         raise err(key, f"{count:.3g} samples; at most {MAX_SAMPLES} per spec (split the "
                        "sweep into several specs)")
+
+
+def parameter_type(types: dict, key: str, label: str, err):
+    """The type of parameter ``key`` (``component.variable``) in ``types``
+    (:func:`parameter_types`); ``err(label, msg)`` for an unknown component or parameter,
+    naming the nearest parameters."""
+    import difflib
+
+    comp, _, var = key.partition(".")
+    if comp not in types or not var:
+        raise err(label, f"unknown parameter: no component {comp!r}; components: "
+                  f"{sorted(types)}")
+    if var not in types[comp]:
+        close = difflib.get_close_matches(var, types[comp], n=3)
+        hint = f"; did you mean {', '.join(f'{comp}.{c}' for c in close)}?" if close \
+            else f"; {comp}'s parameters: {sorted(types[comp])}"
+        raise err(label, f"unknown parameter {key!r}{hint}")
+    return types[comp][var]
