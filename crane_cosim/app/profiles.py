@@ -8,8 +8,10 @@ A profile is a callable ``rate(t) -> float``. Three kinds, for slew, luffing and
 * piecewise-linear tables read from CSV (:func:`csv_profile`), held before the first and
   after the last row.
 
-:func:`parse_profile` turns a command-line word into one: a number, ``paper1``, ``paper2`` or
-``file.csv[:column]``.
+:func:`parse_profile` turns a command-line word into one: a number, a number with a unit
+(``1.8deg/s``, ``0.2 m/s``: converted to the input's unit, :mod:`crane_cosim.engine.units`),
+``paper1``, ``paper2`` or ``file.csv[:column]``. A bare number is in the input's unit (rad/s
+for slew and luff, m/s for the hoist).
 
 The paper's signals (docs/model.md section 13; the figures give the plateaus, the ramp lengths are
 our choice, read off the figures' acceleration peaks where they are legible):
@@ -32,6 +34,8 @@ from pathlib import Path
 from typing import Callable
 
 from crane_drives import PiecewiseLinearRate, SmoothRate
+
+from ..engine import units
 
 __all__ = ["RateProfile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
            "is_profile_word", "PAPER_SIGNALS"]
@@ -113,18 +117,21 @@ def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
 
 
 def is_profile_word(text: str) -> bool:
-    """Whether ``text`` is a profile word that needs no file: a finite number, ``paper1`` or
-    ``paper2`` (what a spec, checked before any run, may name)."""
+    """Whether ``text`` is a profile word that needs no file: a finite number (with or
+    without a unit: ``0.03``, ``1.8deg/s``), ``paper1`` or ``paper2`` (what a spec, checked
+    before any run, may name)."""
     if text.strip().lower() in ("paper1", "paper2"):
         return True
     try:
         return math.isfinite(float(text))
     except ValueError:
-        return False
+        return units.has_unit(text)
 
 
-def parse_profile(text: str) -> RateProfile:
-    """A profile from a word: ``0.03`` (constant), ``paper1``/``paper2`` or
+def parse_profile(text: str, convert: Callable[[str], float] | None = None) -> RateProfile:
+    """A profile from a word: ``0.03`` (constant, in the input's unit), ``1.8deg/s`` (a
+    constant with a unit: ``convert(text)`` gives it in the input's unit, as
+    :meth:`crane_cosim.engine.units.Units.convert` does), ``paper1``/``paper2`` or
     ``file.csv[:column]``."""
     t = text.strip()
     if t.lower() in ("paper1", "paper2"):
@@ -135,8 +142,13 @@ def parse_profile(text: str) -> RateProfile:
         value = None
     if value is not None:
         return constant(value)              # refuses a non-finite value by name
+    if units.has_unit(t) and not Path(t).exists():
+        if convert is None:
+            raise ValueError(f"profile {text!r}: a value with a unit needs the input it "
+                             "drives (give it as a drive of a run)")
+        return constant(convert(t))
     path, _, col = t.rpartition(":") if ":" in t and not Path(t).exists() else (t, "", "")
     if not Path(path).exists():
-        raise ValueError(f"profile {text!r} is neither a number, paper1/paper2, nor an "
-                         "existing CSV file")
+        raise ValueError(f"profile {text!r} is neither a number (with or without a unit), "
+                         "paper1/paper2, nor an existing CSV file")
     return csv_profile(path, col or None)

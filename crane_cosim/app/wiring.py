@@ -49,6 +49,7 @@ from ..engine.observers import (
 from ..engine.ranges import check_ranges
 from ..engine.slaves import SlaveError
 from ..engine.system import System, load_system
+from ..engine.units import UnitError
 from .names import Relabel, system_name
 from .profiles import parse_profile
 from .scenarios import Scenario, get_scenario
@@ -231,8 +232,9 @@ def plan_run(spec: RunSpec) -> RunPlan:
         # CraneWindOne.ssp takes "crane.x" as its component's variable "crane.x")
         over = {system_name(k, system.components): v for k, v in over.items()}
         # the parameters the run starts from: the one place where values are checked, by
-        # name and against the FMUs' declared min/max, before any FMU is instantiated
-        check_ranges(system, pset, over)
+        # name and against the FMUs' declared min/max, before any FMU is instantiated; a
+        # value with a unit ("75deg") is converted to its variable's unit here
+        over = check_ranges(system, pset, over)
         parameters = system.resolve_parameters(pset, None, over)
         profiles = _profiles(system, sc, spec.drives)
     except BaseException:
@@ -248,6 +250,7 @@ def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:
     driven = sc.driven if sc else None
     known = system.variables()
     profiles = {}
+    units = []                                  # the system's Units, made once if needed
     for key, prof in {**(sc.drives if sc else {}), **(drives or {})}.items():
         full = system_name(key, system.components)
         if "." in key and key.split(".")[0] in system.components:
@@ -258,11 +261,19 @@ def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:
             raise ValueError(f"drive {key!r}: name the component ('component.input')")
         else:
             comp, var = split_name(system_name(f"{driven}.{key}", system.components))
-        profiles[(comp, var)] = parse_profile(prof) if isinstance(prof, str) else prof
-    for comp, var in profiles:
         v = known.get(f"{comp}.{var}")
         if v is None or v.causality != "input":
             raise KeyError(f"drive {comp}.{var} is not an input of {comp}")
+        if isinstance(prof, str):
+            def convert(text, name=f"{comp}.{var}"):
+                if not units:
+                    units.append(system.units())
+                return units[0].convert(name, text)
+            try:
+                prof = parse_profile(prof, convert)
+            except UnitError as e:
+                raise UnitError(f"drive {comp}.{var} {prof.strip()}: {e}", e.name) from None
+        profiles[(comp, var)] = prof
     return profiles
 
 

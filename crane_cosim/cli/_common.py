@@ -3,6 +3,7 @@ a run at the next step, and the ``--faults``/``--checkpoint``/``--resume`` wirin
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from ..app.errors import UsageError
@@ -11,21 +12,35 @@ __all__ = ["UsageError", "parse_value", "Interrupts", "names", "holds_scenario",
            "faults_and_checkpoints"]
 
 
-def parse_value(text: str):
+def parse_value(text: str, name: str = ""):
     """An override's value as written: an integer literal stays an int (the FMU refuses it
-    for a Real if it must), a number a float, true/false a bool."""
+    for a Real if it must), a number a float, true/false a bool, a number with a unit
+    (``75deg``, ``50 t``) the text, converted to the variable's unit by the run
+    (:mod:`crane_cosim.engine.units`). NaN and infinities are refused."""
+    from ..engine.units import UnitError, parse
+
     t = text.strip()
     try:
         return int(t)
     except ValueError:
         pass
-    try:
-        return float(t)
-    except ValueError:
-        pass
     if t.lower() in ("true", "false"):
         return t.lower() == "true"
-    raise UsageError(f"--set value {text!r} is not a number or true/false")
+    where = f"--set {name}={t}" if name else f"--set value {t!r}"
+    try:
+        value = float(t)
+    except ValueError:
+        value = None
+    if value is not None and math.isfinite(value):
+        return value
+    try:
+        g = parse(t)
+    except UnitError as e:
+        if value is not None:                        # nan, inf
+            raise UsageError(f"{where}: {e}") from None
+        raise UsageError(f"{where}: not a number, a number with a unit (75deg, 1.8 deg/s, "
+                         "50t, 0.5 m) or true/false") from None
+    return g.magnitude if g.unit is None else g.text
 
 
 class Interrupts:

@@ -38,7 +38,7 @@ def _cmd_run(a) -> int:
         name, eq, text = item.partition("=")
         if not eq or "." not in name:
             raise UsageError(f"--set {item!r}: expected component.variable=value")
-        overrides[name.strip()] = parse_value(text)
+        overrides[name.strip()] = parse_value(text, name.strip())
     drives = {k: v for k, v in (("slew.rate.cmd", a.slew), ("luff.rate.cmd", a.luff),
                                 ("hoist.rate.cmd", a.hoist)) if v is not None}
     scenario = a.scenario
@@ -48,7 +48,7 @@ def _cmd_run(a) -> int:
     if scenario is None and drives:
         drives = {f"crane.{k}": v for k, v in drives.items()}
     manipulators, extra, checkpoint, resume = faults_and_checkpoints(a)
-    with Interrupts() as intr:
+    with Interrupts() as intr, _set_errors(overrides):
         res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
                   step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
                   record=record, keep=COLUMNS, overrides=overrides, drives=drives,
@@ -81,6 +81,31 @@ def _cmd_run(a) -> int:
     if a.json:
         _print_json(report)
     return rc
+
+
+class _set_errors:
+    """A unit of a ``--set`` value that does not fit its variable, named as the option."""
+
+    def __init__(self, overrides):
+        self.overrides = overrides
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, e, tb):
+        from ..engine.units import UnitError
+
+        if not isinstance(e, UnitError):
+            return False
+        text = str(e)
+        if text.startswith("drive "):
+            for drive in ("slew", "luff", "hoist"):
+                if text.split()[1].endswith(f"{drive}.rate.cmd"):
+                    raise UsageError(f"--{drive} {text.split(':', 1)[0].split(' ', 2)[2]}:"
+                                     f"{text.split(':', 1)[1]}") from None
+        elif self.overrides:
+            raise UsageError(f"--set {e}") from None
+        return False
 
 
 def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:

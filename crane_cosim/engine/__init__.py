@@ -8,6 +8,8 @@
 * :mod:`.observers` -- CSV streaming, memory, progress;
 * :mod:`.execution` -- :class:`Execution`, the object that owns a running system;
 * :mod:`.checkpoint` -- an execution's whole state in one file;
+* :mod:`.units` -- values with units (``75deg``, ``50t``) converted to a variable's unit by
+  its FMU's unit definitions;
 * :mod:`.ssv` -- SSP parameter-values files, read and written;
 * :mod:`.files` -- the file utilities of every layer: atomic writes, zip rewriting, TOML
   input files.
@@ -35,10 +37,11 @@ from .observers import (
 )
 from .slaves import FMUSlave, PythonSlave, Slave, SlaveError
 from .system import Component, Connection, System, Variable, load_system
+from .units import UnitError, Units
 
 __all__ = ["Execution", "ExecutionState", "Clock", "split_name", "Algorithm",
            "FixedStepJacobi", "InputProfiles", "Manipulator", "Source", "InputFilter",
            "OutputFilter", "Stateful", "Identified", "capabilities", "CsvRecorder",
            "MemoryRecorder", "Observer", "RestoreListener", "Progress", "read_csv",
            "FMUSlave", "PythonSlave", "Slave", "SlaveError", "Component", "Connection",
-           "System", "Variable", "load_system"]
+           "System", "Variable", "load_system", "Units", "UnitError"]

@@ -88,6 +88,7 @@ class System:
     base_step: float | None = None
     _tmp: str | None = field(default=None, repr=False)
     _vars: dict | None = field(default=None, repr=False)
+    _units: dict | None = field(default=None, repr=False)
 
     def close(self) -> None:
         """Remove the folder a ``.ssp`` zip was unpacked into."""
@@ -102,17 +103,35 @@ class System:
         if self._vars is None:
             from fmpy import read_model_description
 
-            out = {}
+            from .units import unit_definitions
+
+            out, units = {}, {}
             for name, comp in self.components.items():
-                for v in read_model_description(str(comp.fmu)).modelVariables:
+                md = read_model_description(str(comp.fmu))
+                units[name] = unit_definitions(md)
+                for v in md.modelVariables:
                     lo, hi = getattr(v, "min", None), getattr(v, "max", None)
                     out[f"{name}.{v.name}"] = Variable(
                         name, v.name, v.causality, v.type, v.variability or "",
                         getattr(v, "unit", None) or "", v.description or "", v.start,
                         None if lo in (None, "") else float(lo),
                         None if hi in (None, "") else float(hi))
-            self._vars = out
+            self._vars, self._units = out, units
         return dict(self._vars)
+
+    def unit_definitions(self) -> dict:
+        """``{component: {unit name: UnitDefinition}}``: the ``<UnitDefinitions>`` of every
+        component's FMU (:mod:`.units`; read with :meth:`variables`)."""
+        if self._units is None:
+            self.variables()
+        return {c: dict(d) for c, d in self._units.items()}
+
+    def units(self):
+        """The :class:`~.units.Units` of the system's variables: values with units
+        (``"75deg"``) converted to a variable's unit by its FMU's definitions."""
+        from .units import Units
+
+        return Units.of(self)
 
     def resolve_parameters(self, parameter_set: str | None = None,
                            parameters: dict | None = None,
