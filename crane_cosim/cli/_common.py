@@ -126,8 +126,8 @@ def faults_and_checkpoints(a):
         from ..faults import build_manipulators, load_schedule, system_interface
 
         schedule = load_schedule(a.faults)
-        variables, connected = system_interface(a.ssp or default_ssp())
-        manipulators = build_manipulators(schedule, variables, connected)
+        variables, connected, units = system_interface(a.ssp or default_ssp(), units=True)
+        manipulators = build_manipulators(schedule, variables, connected, units=units)
         if a.fault_columns:
             extra = schedule.columns()
     if a.resume:

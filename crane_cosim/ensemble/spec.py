@@ -20,6 +20,12 @@
     [drives]                         # optional: slew/luff/hoist (or crane.<x>.rate.cmd)
     slew = "paper1"                  # a number (rad/s) or paper1/paper2
 
+Every number may be written with a unit, as a string (:mod:`crane_cosim.engine.units`):
+``"crane.payload.mass" = ["10 t", "30 t"]``, ``"wind.mean.direction" = ["0 deg", "90 deg"]``,
+``stop = "1 min"``, ``slew = "1.8 deg/s"``; :func:`validate_spec` converts it to the
+parameter's unit by its FMU's unit definitions (so the table and the sample ids hold the
+numbers in the FMU's units). A bare number is in the FMU's unit.
+
 :func:`parse_spec` reads the file and checks its shape; :func:`validate_spec` checks it
 against the SSP (every key a parameter of a component, values of the parameter's type).
 Every problem is a :class:`~crane_cosim.engine.files.SpecError` with one line naming the file
@@ -34,6 +40,7 @@ from pathlib import Path
 
 from ..app.profiles import is_profile_word
 from ..engine.files import SpecError, check_stem, read_spec_table
+from ..engine.units import UnitError, parse, to_unit
 
 __all__ = ["Spec", "SpecError", "parse_spec", "validate_spec", "SEED_KEY", "DRIVE_KEYS",
            "MAX_SAMPLES", "parameter_type"]
@@ -94,6 +101,19 @@ def _int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+def _text(v) -> bool:
+    """Whether ``v`` is a text with a unit (``"50 t"``); a malformed text is not one."""
+    try:
+        return isinstance(v, str) and parse(v).unit is not None
+    except UnitError:
+        return False
+
+
+def _value(v) -> bool:
+    """A finite number or a number with a unit (the values of [grid], [lhs], [set])."""
+    return (_num(v) and math.isfinite(v)) or _text(v)
+
+
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec file (or an already-parsed dict) and check its shape: known keys, types,
     non-empty lists, ordered bounds. The keys' meaning is checked by :func:`validate_spec`."""
@@ -112,6 +132,11 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     for key in ("stop", "step"):
         if key in data:
             v = data[key]
+            if isinstance(v, str):
+                try:
+                    v = to_unit(v, "s", key)
+                except UnitError as e:
+                    raise err(key, str(e)) from None
             if not (_num(v) and math.isfinite(v) and v > 0):
                 raise err(key, f"must be a number > 0 (s), got {v!r}")
             setattr(spec, key, float(v))
@@ -132,8 +157,9 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
             if not vals:
                 raise err(f'[grid] "{k}"', "empty list: give at least one value")
             for v in vals:
-                if not (isinstance(v, (bool, int, float))):
-                    raise err(f'[grid] "{k}"', f"values must be numbers or booleans, got {v!r}")
+                if not (isinstance(v, (bool, int, float)) or _text(v)):
+                    raise err(f'[grid] "{k}"', f"values must be numbers (with or without a "
+                              f"unit) or booleans, got {v!r}")
                 if _num(v) and not math.isfinite(v):
                     raise err(f'[grid] "{k}"', f"values must be finite, got {v!r}")
             if len(set(map(repr, vals))) != len(vals):
@@ -151,15 +177,13 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
         for k, b in lhs.items():
             if k in ("n", "seed"):
                 continue
-            if not (isinstance(b, list) and len(b) == 2 and all(_num(x) for x in b)
-                    and all(math.isfinite(x) for x in b)):
+            if not (isinstance(b, list) and len(b) == 2 and all(_value(x) for x in b)):
                 raise err(f'[lhs] "{k}"', f"must be bounds [low, high] (two numbers), got {b!r}")
-            if not b[0] < b[1]:
-                raise err(f'[lhs] "{k}"', f"bounds reversed or empty: low {b[0]!r} must be "
-                          f"< high {b[1]!r}")
+            if all(_num(x) for x in b):
+                _ordered(err, k, b)
             if k in spec.grid:
                 raise err(f'[lhs] "{k}"', "also in [grid]: vary a parameter in one table")
-            bounds[k] = (float(b[0]), float(b[1]))
+            bounds[k] = tuple(float(x) if _num(x) else x for x in b)
         if not bounds:
             raise err("[lhs]", "no parameter bounds: add \"component.variable\" = [low, high]")
         spec.lhs = Lhs(n, seed, bounds)
@@ -192,8 +216,9 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     _bounded(err, "[grid]/[lhs]/[seeds]", _count(spec) * max(len(spec.seeds or ()), 1))
     fixed = table("set") or {}
     for k, v in fixed.items():
-        if not (isinstance(v, (bool, int, float)) and (not _num(v) or math.isfinite(v))):
-            raise err(f'[set] "{k}"', f"must be a finite number or a boolean, got {v!r}")
+        if not (isinstance(v, bool) or _value(v)):
+            raise err(f'[set] "{k}"', f"must be a finite number (with or without a unit) or "
+                      f"a boolean, got {v!r}")
         if k in spec.varied or (k == SEED_KEY and spec.seeds):
             raise err(f'[set] "{k}"', "also varied: fix or vary a parameter, not both")
     spec.fixed = dict(fixed)
@@ -205,10 +230,16 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
         if _num(v):
             v = repr(float(v))
         if not isinstance(v, str) or not is_profile_word(v):
-            raise err(f"[drives] {k}", f"must be a number (rad/s or m/s) or paper1/paper2, got "
-                      f"{v!r}")
+            raise err(f"[drives] {k}", f"must be a number (rad/s or m/s, or with a unit: "
+                      f"\"1.8 deg/s\") or paper1/paper2, got {v!r}")
         spec.drives[full] = v
     return spec
+
+
+def _ordered(err, k, b) -> None:
+    if not b[0] < b[1]:
+        raise err(f'[lhs] "{k}"', f"bounds reversed or empty: low {b[0]!r} must be "
+                  f"< high {b[1]!r}")
 
 
 def validate_spec(spec: Spec, system) -> None:
@@ -243,10 +274,17 @@ def validate_spec(spec: Spec, system) -> None:
         raise err("stop", str(e)) from None
     spec.stop = stop
     types = parameter_types(system)
+    units = []
 
     def coerce(table, key, value):
         label = f'[{table}] "{key}"' if table else key
         typ = parameter_type(types, key, label, err)
+        if isinstance(value, str) and typ in ("Real", "Integer"):
+            units[:] = units or [system.units()]
+            try:
+                value = units[0].convert(key, value)
+            except UnitError as e:
+                raise err(label, f"{value!r}: {e}") from None
         if typ == "Real" and _num(value):
             return float(value)
         if typ == "Integer" and _int(value):
@@ -259,20 +297,32 @@ def validate_spec(spec: Spec, system) -> None:
                   f"({type(value).__name__})")
 
     spec.grid = {k: [coerce("grid", k, v) for v in vals] for k, vals in spec.grid.items()}
+    for k, vals in spec.grid.items():
+        if len(set(map(repr, vals))) != len(vals):
+            raise err(f'[grid] "{k}"', f"repeated value in {vals} (in the parameter's unit)")
     if spec.lhs:
-        for k in spec.lhs.bounds:
+        for k, b in list(spec.lhs.bounds.items()):
             coerce("lhs", k, 0.0)
             if types[k.partition(".")[0]][k.partition(".")[2]] != "Real":
                 raise err(f'[lhs] "{k}"', "a Latin hypercube varies Real parameters only")
+            b = tuple(coerce("lhs", k, x) for x in b)
+            _ordered(err, k, b)
+            spec.lhs.bounds[k] = b
     spec.fixed = {k: coerce("set", k, v) for k, v in spec.fixed.items()}
     if spec.seeds is not None:
         coerce("seeds", SEED_KEY, spec.seeds[0])
         for s in spec.seeds:
             coerce("seeds", SEED_KEY, s)
-    for key in spec.drives:
+    for key, word in list(spec.drives.items()):
         comp, _, var = key.partition(".")
         if comp not in system.components:
             raise err(f"[drives] {key}", f"the SSP has no component {comp!r}")
+        if _text(word):                      # a constant with a unit: in the input's unit
+            units[:] = units or [system.units()]
+            try:
+                spec.drives[key] = repr(float(units[0].convert(key, word)))
+            except (UnitError, KeyError) as e:
+                raise err(f"[drives] {key}", f"{word!r}: {e}") from None
 
 
 def parameter_types(system) -> dict[str, dict[str, str]]:

@@ -43,7 +43,7 @@ import math
 from pathlib import Path
 
 from ..engine.execution import split_name
-from .schedule import Fault, FaultError, FaultSchedule
+from .schedule import Fault, FaultError, FaultSchedule, check_converted
 
 __all__ = ["FreezeFault", "OffsetFault", "NoiseFault", "DelayFault", "GustFault",
            "DriveStuckFault", "DriveLimitFault", "DropCommandsFault", "DropDecision",
@@ -280,19 +280,50 @@ class DropCommandsFault(_Fault):
         self._last = state["last"]
 
 
-def system_interface(ssp: str | Path) -> tuple[dict[str, tuple[str, str]], set[str]]:
+def system_interface(ssp: str | Path, units: bool = False):
     """``({"component.variable": (causality, type)}, {connected inputs})`` of an SSP
     (:meth:`System.variables <crane_cosim.engine.system.System.variables>` and
-    :meth:`~crane_cosim.engine.system.System.connected_inputs`; nothing is instantiated)."""
+    :meth:`~crane_cosim.engine.system.System.connected_inputs`; nothing is instantiated);
+    with ``units``, a third item: the system's :class:`~crane_cosim.engine.units.Units`
+    (for :func:`build_manipulators`)."""
     from ..engine.system import load_system
 
     system = load_system(Path(ssp))
     try:
         variables = {n: (v.causality, v.type) for n, v in system.variables().items()}
         connected = system.connected_inputs()
+        sys_units = system.units() if units else None
     finally:
         system.close()
-    return variables, connected
+    return (variables, connected, sys_units) if units else (variables, connected)
+
+
+def _converted(f: Fault, units) -> Fault:
+    """``f`` with its texts with a unit (``value``, ``sigma``, ``max``: the target's unit)
+    converted by ``units`` (:class:`~crane_cosim.engine.units.Units`)."""
+    texts = {k: v for k, v in f.params.items() if k in ("value", "sigma", "max")
+             and isinstance(v, str)}
+    if not texts:
+        return f
+    w = f"fault {f.index} ({f.kind})"
+    if units is None:
+        k, v = next(iter(texts.items()))
+        raise FaultError(f"{w}: {k} {v!r} has a unit, and no system's units were given to "
+                         "convert it")
+    from dataclasses import replace
+
+    from ..engine.units import UnitError
+
+    params = dict(f.params)
+    for k, v in texts.items():
+        try:
+            params[k] = float(units.convert(f.target, v,
+                                            difference=f.kind in ("offset", "noise")))
+        except UnitError as e:
+            raise FaultError(f"{w}: {k} {v!r}: {e}") from None
+    out = replace(f, params=params)
+    check_converted(out)
+    return out
 
 
 def _need(f: Fault, name: str, causality: str, variables, connected=()):
@@ -309,14 +340,16 @@ def _need(f: Fault, name: str, causality: str, variables, connected=()):
 
 
 def build_manipulators(schedule: FaultSchedule, variables: dict, connected=(), *,
-                       drop_states: str = "refuse") -> list:
+                       drop_states: str = "refuse", units=None) -> list:
     """The manipulators of ``schedule`` for a system of ``variables``
     (``{"component.variable": (causality, type)}``) whose ``connected`` inputs are given;
     every target is checked (:class:`FaultError`, one line). The command inputs a ``drop``
     of commands acts on are the system's unconnected Real inputs. ``drop_states``:
     ``"refuse"`` (``run``: there are no state datagrams) or ``"skip"`` (a bench that applies
     them itself with :class:`DropDecision`). Stuck drives come first (their pass-through
-    filter sees the drive's true rate, before any other filter of it)."""
+    filter sees the drive's true rate, before any other filter of it). ``units``: the
+    system's :class:`~crane_cosim.engine.units.Units`, which converts a ``value``,
+    ``sigma`` or ``max`` given with a unit (``"0.5 deg"``) to its target's unit."""
     connected = set(connected)
     commands = [n for n, (c, typ) in variables.items()
                 if c == "input" and typ == "Real" and n not in connected]
@@ -325,6 +358,7 @@ def build_manipulators(schedule: FaultSchedule, variables: dict, connected=(), *
         k = f.kind
         if k in ("freeze", "offset", "noise", "delay"):
             _need(f, f.target, "output", variables)
+            f = _converted(f, units)
             rest.append({"freeze": FreezeFault, "offset": OffsetFault, "noise": NoiseFault,
                          "delay": DelayFault}[k](f))
         elif k == "gust":
@@ -339,7 +373,7 @@ def build_manipulators(schedule: FaultSchedule, variables: dict, connected=(), *
             first.append(DriveStuckFault(f, rate))
         elif k == "drive-limit":
             _need(f, f.target, "input", variables, connected)
-            rest.append(DriveLimitFault(f))
+            rest.append(DriveLimitFault(_converted(f, units)))
         elif k == "drop":
             if f.target == "states":
                 if drop_states == "skip":

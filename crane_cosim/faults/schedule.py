@@ -29,6 +29,14 @@ drive-stuck   ``target`` (a drive command, e.g. ``crane.slew.rate.cmd``)
 drive-limit   ``target`` (a drive command), ``max`` (>= 0, the rate clamp, command's unit)
 ============  ================================================================================
 
+Every number may be given with a unit, as a TOML string (:mod:`crane_cosim.engine.units`):
+``start = "2 min"``, ``speed = "30 km/h"``, ``direction = "30 deg"``, ``fraction = "20 %"``; a
+bare number is in the unit the table names. ``value``, ``sigma`` and ``max`` are in the
+target's unit, so a text of theirs (``value = "0.5 deg"``) is kept as written here and
+converted by the target's FMU unit definitions when the manipulators are built
+(:func:`~crane_cosim.faults.build_manipulators` with the system's units); ``offset`` and
+``noise`` convert it as a difference.
+
 A fault is active for ``start <= t < end`` (``end`` may be left out: active to the end of
 the run). Its name is ``name`` if given, else ``<kind>-<n>`` with ``n`` its 1-based position
 in the file (``gust-1``, ``freeze-2``); names are unique. Anything else (an unknown kind, a
@@ -44,6 +52,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..engine.files import SpecError, read_toml
+from ..engine.units import UnitError, parse, to_unit
 
 __all__ = ["FaultError", "Fault", "FaultSchedule", "load_schedule", "parse_schedule", "KINDS"]
 
@@ -66,6 +75,9 @@ KINDS: dict[str, dict[str, tuple[bool, str]]] = {
     "drive-limit": {"target": (True, "name"), "max": (True, "number")},
 }
 _COMMON = {"kind", "start", "end", "name"}
+#: the unit of each number (None: the target's, converted with the system's units)
+UNITS = {"start": "s", "end": "s", "rise": "s", "speed": "m/s", "direction": "rad",
+         "fraction": "1", "value": None, "sigma": None, "max": None}
 _DEFAULTS = {"seed": 0, "rise": 0.0}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _TARGET = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*\.[A-Za-z0-9_.\[\]]+$")
@@ -122,12 +134,34 @@ def _where(i: int, kind: str | None = None) -> str:
     return f"fault {i}" + (f" ({kind})" if kind else "")
 
 
-def _number(v, what: str) -> float:
+def _number(v, what: str, unit: str | None = "s"):
+    """A number of the schedule: a float in ``unit`` (a text with a unit converted to it);
+    for ``unit`` None (the target's unit) a text with a unit stays the text."""
+    if isinstance(v, str):
+        try:
+            g = parse(v)
+            if g.unit is None:
+                return g.magnitude
+            if unit is None:
+                return g.text
+            return float(to_unit(g, unit, what.rpartition(": ")[2]))
+        except UnitError as e:
+            raise FaultError(f"{what} {v!r}: {e}") from None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise FaultError(f"{what} must be a number, got {v!r}")
+        raise FaultError(f"{what} must be a number (or a number with a unit), got {v!r}")
     if not math.isfinite(v):
         raise FaultError(f"{what} must be finite, got {v!r}")
     return float(v)
+
+
+def check_converted(f: Fault) -> None:
+    """The checks of a fault's numbers in the target's unit (``sigma``, ``max`` >= 0)
+    once they are numbers: at parse time, or after their units were converted."""
+    w = _where(f.index, f.kind)
+    for key in ("sigma", "max"):
+        v = f.params.get(key)
+        if isinstance(v, float) and v < 0:
+            raise FaultError(f"{w}: {key} {v:g} must be >= 0")
 
 
 def _check(i: int, entry) -> Fault:
@@ -174,10 +208,8 @@ def _check(i: int, entry) -> Fault:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise FaultError(f"{what} must be an integer, got {v!r}")
         else:
-            v = _number(v, what)
+            v = _number(v, what, UNITS[key])
         params[key] = v
-    if kind == "noise" and params["sigma"] < 0:
-        raise FaultError(f"{w}: sigma {params['sigma']:g} must be >= 0")
     if kind == "delay" and not 1 <= params["frames"] <= 100000:
         raise FaultError(f"{w}: frames {params['frames']} must be 1..100000")
     if kind == "drop" and not 0.0 <= params["fraction"] <= 1.0:
@@ -188,8 +220,6 @@ def _check(i: int, entry) -> Fault:
         if math.isfinite(end) and 2 * params["rise"] > end - start + 1e-12:
             raise FaultError(f"{w}: rise {params['rise']:g} s up and down does not fit in "
                              f"{start:g}..{end:g} s")
-    if kind == "drive-limit" and params["max"] < 0:
-        raise FaultError(f"{w}: max {params['max']:g} must be >= 0")
     if kind == "drive-stuck" or kind == "drive-limit":
         if not params["target"].endswith(".cmd"):
             raise FaultError(f"{w}: target {params['target']!r} must be a drive command "
@@ -197,7 +227,9 @@ def _check(i: int, entry) -> Fault:
     for key in ("seed",):
         if key in params and not 0 <= params[key] < 2**63:
             raise FaultError(f"{w}: seed {params[key]} must be in 0..2**63-1")
-    return Fault(name, kind, start, end, params, i)
+    fault = Fault(name, kind, start, end, params, i)
+    check_converted(fault)
+    return fault
 
 
 def parse_schedule(data: dict, source: str = "") -> FaultSchedule:

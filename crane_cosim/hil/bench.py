@@ -278,7 +278,8 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
     from ..app.wiring import Attachments, Recording, RunSpec, plan_run, wire
 
     table, connected = signal_table(system)
-    faults = _faults(schedule, table, connected) if schedule is not None else None
+    faults = _faults(schedule, table, connected, system.units()) if schedule is not None \
+        else None
     check_lists(opts.commands, opts.states, table, connected)
     pset, record = _target(system, opts.target)
     n_every = 1
@@ -361,14 +362,15 @@ def _opcua_server(opts, table, bench_value, flags, out):
     return server
 
 
-def _faults(schedule, table, connected):
+def _faults(schedule, table, connected, units=None):
     """The fault schedule for the bench: its manipulators (``drop`` faults excluded: the
     bench applies them to its datagrams), the drop decisions per target and the flags;
     the flags ``fault.<name>`` join the signal table (a state list may name them)."""
     from ..faults import DropCommandsFault, DropDecision, build_manipulators
 
     variables = {n: (c, "Real") for n, (c, *_rest) in table.items() if c != "bench"}
-    mans = build_manipulators(schedule, variables, connected, drop_states="skip")
+    mans = build_manipulators(schedule, variables, connected, drop_states="skip",
+                              units=units)
     drops = {"commands": [], "states": []}
     for f in schedule:
         if f.kind == "drop":
