@@ -197,8 +197,8 @@ def test_spec_shape_errors_name_the_key(tmp_path):
              '[parameters."crane.x"] start'),
             ({"parameters": {"crane.x": {"start": 1.0, "bounds": [0.0, 2.0], "log": True}}},
              '[parameters."crane.x"] bounds'),
-            ({"targets": {"a": {**base["targets"]["a"], "unit": "furlong"}}},
-             "[targets.a] unit"),
+            ({"targets": {"a": {**base["targets"]["a"], "unit": "furlongz"}}},
+             "[targets.a] unit"),                       # no unit pint or the FMUs know
             ({"targets": {"a": {**base["targets"]["a"], "feature": "max"}}},
              "[targets.a] feature"),
             ({"targets": {"a": {**base["targets"]["a"], "feature": "value_at"}}},

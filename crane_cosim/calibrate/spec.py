@@ -25,7 +25,7 @@
     window = [2.0, 40.0]                  # s, optional (default: the whole run)
     weight = 1.0                          # per sample (or a table per signal); ~ 1/sigma
 
-    [targets.peak_x]                      # a scalar feature of a run
+    [targets.peak_x]                      # a scalar feature of a run (value in `unit`)
     scenario = "paper-slew-50t"
     feature = "peak"                      # peak (max |signal| over the window),
                                           # value_at (at `time`), mean (over the window)
@@ -45,6 +45,15 @@
 
     [output]                              # optional: complete parameter sets for users
     sets = { "site-fit-40t" = "paper-slew-50t" }   # new set = that set + the fitted values
+
+Units: ``unit`` is any unit of the signal's dimension (``deg``, ``mm``, ``kN``, ``km/h``,
+...: :mod:`crane_cosim.engine.units`, by the FMU's unit definitions and pint). Every other
+number may be written with a unit, as a string: ``start = "160 kN/m"``, ``bounds = ["10 kN/m",
+"100000 kN/m"]``, ``set = { "crane.payload.mass" = "40 t" }``, ``stop = "40 s"``,
+``window = ["2 s", "40 s"]``, ``drives = { slew = "1.8 deg/s" }``, ``value = "2.31 deg"``
+(then ``unit`` may be left out); a free parameter's start and bounds, a run's overrides and
+drives are converted to the parameter's unit by :func:`validate_spec`. A bare number is in
+the FMU's unit (``value``: in ``unit``).
 
 Residual of a target: ``weight * (model - measured)`` in the target's unit (for a time
 series, at each CSV time inside the window, the model interpolated linearly between its
@@ -66,19 +75,12 @@ from pathlib import Path
 
 from ..app.profiles import is_profile_word
 from ..engine.files import SpecError, read_spec_table
+from ..engine.units import UnitError, parse, resolve, to_unit
 from ..ensemble.spec import DRIVE_KEYS, parameter_type, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
-           "validate_spec", "UNITS", "FEATURES"]
+           "validate_spec", "FEATURES"]
 
-#: unit a target may be given in -> (the SI unit of the FMU variable, factor to SI)
-UNITS = {
-    "1": ("1", 1.0), "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "m": ("m", 1.0),
-    "mm": ("m", 1e-3), "cm": ("m", 1e-2), "s": ("s", 1.0), "kg": ("kg", 1.0), "t": ("kg", 1e3),
-    "N": ("N", 1.0), "kN": ("N", 1e3), "N.m": ("N.m", 1.0), "kN.m": ("N.m", 1e3),
-    "m/s": ("m/s", 1.0), "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180),
-    "m/s2": ("m/s2", 1.0),
-}
 FEATURES = ("peak", "value_at", "mean")
 
 _TOP = {"name", "ssp", "step", "output_interval", "parameters", "targets", "fit", "output"}
@@ -93,8 +95,8 @@ _FIT_KEYS = {"rel_step": 0.01, "max_evaluations": 40, "ftol": 1e-4, "xtol": 1e-4
 @dataclass
 class Parameter:
     key: str                       # component.variable
-    start: float
-    low: float
+    start: float                   # in the parameter's unit (a text with a unit until
+    low: float                     # validate_spec converts it)
     high: float
     log: bool = False
 
@@ -129,9 +131,14 @@ class Target:
     time_column: str = "time"
     columns: dict[str, str] = field(default_factory=dict)     # signal -> CSV column
     data: dict = field(default_factory=dict)   # after validation: "time" and signal -> array
+    factors: dict = field(default_factory=dict)   # after validation: signal -> factor
 
     def factor(self, signal: str) -> float:
-        return UNITS[self.unit[signal]][1]
+        """The signal's value (in its FMU's unit) of 1 of the target's unit: by the FMU's
+        unit definitions once validated, else the unit's SI factor."""
+        if signal in self.factors:
+            return self.factors[signal]
+        return resolve(self.unit[signal])[1]
 
 
 @dataclass
@@ -162,6 +169,38 @@ def _finite(v) -> bool:
     return _num(v) and math.isfinite(v)
 
 
+def _text(v) -> bool:
+    """A text with a unit (``"40 t"``)."""
+    try:
+        return isinstance(v, str) and parse(v).unit is not None
+    except UnitError:
+        return False
+
+
+def _value(v) -> bool:
+    return _finite(v) or _text(v)
+
+
+def _seconds(v, err, key, what="a number > 0 (s)"):
+    """A number of seconds: a number, or a text with a time unit (``"2 min"``)."""
+    if isinstance(v, str):
+        try:
+            return to_unit(v, "s", key.rpartition(" ")[2])
+        except UnitError as e:
+            raise err(key, str(e)) from None
+    return v
+
+
+def _check_parameter(err, label, s, b, lg) -> None:
+    if not b[0] < b[1]:
+        raise err(f"{label} bounds", f"reversed or empty: low {b[0]!r} must be < high "
+                  f"{b[1]!r}")
+    if not b[0] <= s <= b[1]:
+        raise err(f"{label} start", f"{s!r} is outside the bounds {list(b)}")
+    if lg and b[0] <= 0:
+        raise err(f"{label} bounds", f"a log-scale parameter needs bounds > 0, got {list(b)}")
+
+
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     """Read a spec (a file, or an already-parsed dict) and check its shape."""
     data, path, err, spec_name = read_spec_table(source, name, _TOP, ("name", "ssp"),
@@ -170,9 +209,10 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
     spec.ssp = data.get("ssp")
     for key in ("step", "output_interval"):
         if key in data:
-            if not (_finite(data[key]) and data[key] > 0):
+            v = _seconds(data[key], err, key)
+            if not (_finite(v) and v > 0):
                 raise err(key, f"must be a number > 0 (s), got {data[key]!r}")
-            setattr(spec, key, float(data[key]))
+            setattr(spec, key, float(v))
 
     params = data.get("parameters")
     if not isinstance(params, dict) or not params:
@@ -186,22 +226,22 @@ def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
         if extra:
             raise err(f"{label} {extra[0]}", f"unknown key; valid: {sorted(_PARAM_KEYS)}")
         b = p.get("bounds")
-        if not (isinstance(b, list) and len(b) == 2 and all(_finite(x) for x in b)):
-            raise err(f"{label} bounds", f"must be [low, high] (two finite numbers), got {b!r}")
-        if not b[0] < b[1]:
-            raise err(f"{label} bounds", f"reversed or empty: low {b[0]!r} must be < high "
-                      f"{b[1]!r}")
+        if not (isinstance(b, list) and len(b) == 2 and all(_value(x) for x in b)):
+            raise err(f"{label} bounds", f"must be [low, high] (two finite numbers, with or "
+                      f"without a unit), got {b!r}")
         s = p.get("start")
-        if not _finite(s):
-            raise err(f"{label} start", f"must be a finite number, got {s!r}")
-        if not b[0] <= s <= b[1]:
-            raise err(f"{label} start", f"{s!r} is outside the bounds {b}")
+        if not _value(s):
+            raise err(f"{label} start", f"must be a finite number (with or without a unit), "
+                      f"got {s!r}")
         lg = p.get("log", False)
         if not isinstance(lg, bool):
             raise err(f"{label} log", f"must be true or false, got {lg!r}")
-        if lg and b[0] <= 0:
-            raise err(f"{label} bounds", f"a log-scale parameter needs bounds > 0, got {b}")
-        spec.parameters.append(Parameter(key, float(s), float(b[0]), float(b[1]), lg))
+        if all(_finite(x) for x in (s, *b)):           # else once converted (validate_spec)
+            _check_parameter(err, label, s, b, lg)
+        def num(x):
+            return float(x) if _finite(x) else x
+
+        spec.parameters.append(Parameter(key, num(s), num(b[0]), num(b[1]), lg))
 
     targets = data.get("targets")
     if not isinstance(targets, dict) or not targets:
@@ -262,14 +302,16 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
     if "scenario" not in t and "parameter_set" not in t:
         raise err(f"{label} scenario", "give the scenario (or parameter_set) that produces it")
     stop = t.get("stop")
+    stop = _seconds(stop, err, f"{label} stop") if stop is not None else None
     if stop is not None and not (_finite(stop) and stop > 0):
-        raise err(f"{label} stop", f"must be a number > 0 (s), got {stop!r}")
+        raise err(f"{label} stop", f"must be a number > 0 (s), got {t.get('stop')!r}")
     over = t.get("set", {})
     if not isinstance(over, dict):
         raise err(f"{label} set", "must be a table of component.variable = value")
     for k, v in over.items():
-        if not (isinstance(v, bool) or _finite(v)):
-            raise err(f'{label} set "{k}"', f"must be a finite number or a boolean, got {v!r}")
+        if not (isinstance(v, bool) or _value(v)):
+            raise err(f'{label} set "{k}"', f"must be a finite number (with or without a "
+                      f"unit) or a boolean, got {v!r}")
         if k in {p.key for p in spec.parameters}:
             raise err(f'{label} set "{k}"', "is a free parameter: fit it or fix it, not both")
     drives = {}
@@ -297,6 +339,8 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
                  float(stop) if stop is not None else None, spec.step, dict(over), drives)
     window = t.get("window")
     if window is not None:
+        if isinstance(window, list):
+            window = [_seconds(x, err, f"{label} window") for x in window]
         if not (isinstance(window, list) and len(window) == 2 and all(_finite(x) for x in window)
                 and window[0] < window[1]):
             raise err(f"{label} window", f"must be [start, end] with start < end (s), got "
@@ -321,8 +365,12 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
         return out
 
     def unit_ok(u):
-        if not (isinstance(u, str) and u in UNITS):
-            raise err(f"{label} unit", f"unknown unit {u!r}; valid: {sorted(UNITS)}")
+        if not (isinstance(u, str) and u.strip()):
+            raise err(f"{label} unit", f"must be a unit (deg, mm, kN, ...), got {u!r}")
+        try:
+            resolve(u)
+        except UnitError as e:
+            raise err(f"{label} unit", str(e)) from None
         return True
 
     def weight_ok(w):
@@ -356,15 +404,27 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
     if not (isinstance(sig, str) and sig):
         raise err(f"{label} signal", "name the model output (component.variable)")
     val = t.get("value")
+    unit = t.get("unit")
+    if _text(val):                                 # "2.31 deg": in `unit`, or its own unit
+        g = parse(val)
+        if unit is None:
+            unit = g.unit
+        unit_ok(unit)
+        try:
+            val = to_unit(g, unit, "the value")
+        except UnitError as e:
+            raise err(f"{label} value", str(e)) from None
     if not _finite(val):
-        raise err(f"{label} value", f"must be a finite number (the measured value), got {val!r}")
-    if "unit" not in t:
+        raise err(f"{label} value", f"must be a finite number (the measured value, with or "
+                  f"without a unit), got {val!r}")
+    if unit is None:
         raise err(f"{label} unit", "give the unit of the value (e.g. deg, mm, rad)")
-    unit_ok(t["unit"])
+    unit_ok(unit)
     w = t.get("weight", 1.0)
     if not weight_ok(w):
         raise err(f"{label} weight", f"must be a number >= 0, got {w!r}")
     tm = t.get("time")
+    tm = _seconds(tm, err, f"{label} time") if tm is not None else None
     if feat == "value_at":
         if not (_finite(tm) and tm >= 0):
             raise err(f"{label} time", f"value_at needs time = a number >= 0 (s), got {tm!r}")
@@ -373,7 +433,7 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
         tm = float(tm)
     elif tm is not None:
         raise err(f"{label} time", f"only value_at takes a time; {feat} takes a window")
-    return Target(tname, feat, run, [sig], {sig: t["unit"]}, {sig: float(w)}, window=window,
+    return Target(tname, feat, run, [sig], {sig: unit}, {sig: float(w)}, window=window,
                   time=tm, value=float(val))
 
 
@@ -403,11 +463,25 @@ def validate_spec(spec: Spec, system) -> None:
     def check_param(label, key):
         return parameter_type(types, key, label, err)
 
+    units = system.units()
+
+    def convert(label, key, value):
+        if not isinstance(value, str):
+            return value
+        try:
+            return units.convert(key, value)
+        except UnitError as e:
+            raise err(label, f"{value!r}: {e}") from None
+
     for p in spec.parameters:
-        typ = check_param(f'[parameters."{p.key}"]', p.key)
+        label = f'[parameters."{p.key}"]'
+        typ = check_param(label, p.key)
         if typ != "Real":
-            raise err(f'[parameters."{p.key}"]', f"{p.key} is a parameter of type {typ}: only "
+            raise err(label, f"{p.key} is a parameter of type {typ}: only "
                       "Real parameters can be fitted")
+        p.start = float(convert(f"{label} start", p.key, p.start))
+        p.low, p.high = (float(convert(f"{label} bounds", p.key, b)) for b in (p.low, p.high))
+        _check_parameter(err, label, p.start, (p.low, p.high), p.log)
     for base in spec.sets.values():
         if base not in system.parameter_sets:
             raise err("[output] sets", f"the SSP has no parameter set {base!r}; valid: "
@@ -434,6 +508,8 @@ def validate_spec(spec: Spec, system) -> None:
             raise err(f"{label} stop", str(e)) from None
         for k, v in list(r.overrides.items()):
             typ = check_param(f'{label} set "{k}"', k)
+            if typ in ("Real", "Integer"):
+                v = r.overrides[k] = convert(f'{label} set "{k}"', k, v)
             if typ == "Real" and _num(v):
                 r.overrides[k] = float(v)
             elif typ == "Integer" and isinstance(v, int) and not isinstance(v, bool):
@@ -449,10 +525,17 @@ def validate_spec(spec: Spec, system) -> None:
             typ, unit, _ = variables[comp][var]
             if typ != "Real":
                 raise err(key, f"{s} is of type {typ}: targets compare Real signals")
-            si = UNITS[t.unit[s]][0]
-            if si != unit:
-                raise err(f"{label} unit", f"{t.unit[s]!r} does not measure {s}, whose unit is "
-                          f"{unit!r}")
+            try:
+                t.factors[s] = units.convert(s, f"1 {t.unit[s]}", difference=True)
+            except UnitError as e:
+                raise err(f"{label} unit", f"{t.unit[s]!r} does not measure {s}, whose unit "
+                          f"is {unit!r} ({e})") from None
+        for k, word in list(r.drives.items()):
+            if _text(word) and k in units.variables:   # a constant: in the input's unit
+                try:
+                    r.drives[k] = repr(float(units.convert(k, word)))
+                except UnitError as e:
+                    raise err(f"{label} drives", f"{word!r}: {e}") from None
         if t.window is not None and not (0 <= t.window[0] and t.window[1] <= r.stop + 1e-9):
             raise err(f"{label} window", f"{list(t.window)} is not inside the run [0, "
                       f"{r.stop:g}] s")

@@ -161,12 +161,15 @@ def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:
 PROFILE_HELP = """\
 PROFILE (--slew, --luff, --hoist): the rate command over time, one of
   a number            a constant rate in the input's unit (rad/s; m/s for --hoist)
+  a number with unit  a constant rate converted to the input's unit: 1.8deg/s, 0.3rpm,
+                      "0.2 m/s", 12m/min
   paper1, paper2      the paper's slew signals 1 (1.8 deg/s, 10-75 s) and 2 (3 deg/s,
                       110-180 s), sinusoidal ramps
   FILE.csv[:COLUMN]   a table with a 'time' column [s] and the rate column (default: the
                       first column that is not 'time'), linear between rows
-Values of --set are in the FMU's unit (SI: rad, m, kg, m/s, ...); `crane-cosim list
-variables` shows each unit."""
+Values of --set are a bare number in the FMU's unit (SI: rad, m, kg, m/s, ...; `crane-cosim
+list variables` shows each unit) or a number with a unit, converted by the FMU's unit
+definitions: 75deg, 50t (tonnes), 12km/h, "0.5 m" (docs/master.md, Units)."""
 
 #: the layouts of ``--json`` (a script checks ``schema`` before it reads the keys)
 RUN_SCHEMA = "crane-cosim/run/1"
@@ -202,9 +205,17 @@ def _cmd_list(a) -> int:
             if what in ("parameter-sets", None):
                 text("parameter sets (in the SSP):")
                 doc["parameter_sets"] = {}
+                known = system.variables()
+
+                def with_unit(c, k, v):
+                    var = known.get(f"{c}.{k}")
+                    unit = f" {var.unit}" if var is not None and var.unit not in ("", "1") \
+                        else ""
+                    return f"{c}.{k}={v:g}{unit}" if isinstance(v, float) else f"{c}.{k}={v}"
+
                 for name, per in system.parameter_sets.items():
-                    vals = ", ".join(f"{c}.{k}={v:g}" if isinstance(v, float) else f"{c}.{k}={v}"
-                                     for c, d in per.items() for k, v in d.items())
+                    vals = ", ".join(with_unit(c, k, v) for c, d in per.items()
+                                     for k, v in d.items())
                     default = " (default)" if name == system.default_parameter_set else ""
                     text(f"  {name}{default}: {vals}")
                     doc["parameter_sets"][name] = {
@@ -276,7 +287,8 @@ def add_parsers(sub) -> None:
                    help=f"print the run's report and summary as JSON ({RUN_SCHEMA})")
     r.add_argument("--seed", type=int, help="seed of the wind turbulence")
     r.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
-                   help="override a parameter (repeatable)")
+                   help="override a parameter (repeatable); VALUE in the variable's unit or "
+                        "with a unit: 75deg, 50t, 12km/h")
     r.add_argument("--slew", metavar="PROFILE", help="slew rate command profile [rad/s]")
     r.add_argument("--luff", metavar="PROFILE", help="luffing rate command profile [rad/s]")
     r.add_argument("--hoist", metavar="PROFILE", help="hoist rate command profile [m/s]")

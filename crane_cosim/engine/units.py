@@ -34,7 +34,7 @@ import numbers
 import re
 from dataclasses import dataclass, field
 
-__all__ = ["UnitError", "UnitDefinition", "Given", "Units", "parse", "has_unit",
+__all__ = ["UnitError", "UnitDefinition", "Given", "Units", "parse", "has_unit", "resolve",
            "unit_definitions", "to_unit", "dimension_name", "BASE"]
 
 #: the SI base units of FMI 2.0's ``BaseUnit``, in its order (rad: the angle)
@@ -213,9 +213,11 @@ def _pint_unit(text: str):
     return exps, float(scale), float(zero)
 
 
-def _resolve(text: str, definitions: dict) -> tuple[tuple, float, float]:
-    """``(exponents, scale, offset)`` of the unit ``text``: from the FMU's ``definitions``
-    (a unit or display unit it names), else from pint."""
+def resolve(text: str, definitions: dict | None = None) -> tuple[tuple, float, float]:
+    """``(exponents, scale, offset)`` of the unit ``text`` (SI value = scale * value +
+    offset): from an FMU's ``definitions`` (a unit or display unit it names), else from
+    pint; :class:`UnitError` for a unit neither knows."""
+    definitions = definitions or {}
     for d in definitions.values():
         if text == d.name:
             return d.exponents, d.factor, d.offset
@@ -233,7 +235,7 @@ def to_unit(value, unit: str, what: str = "value", definitions: dict | None = No
     g = parse(value)
     if g.unit is None:
         return g.magnitude
-    exps, scale, offset = _resolve(unit, definitions or {})
+    exps, scale, offset = resolve(unit, definitions or {})
     gexps, gscale, goffset = _given_unit(g, what, definitions or {})
     if gexps != exps:
         raise UnitError(f"{g.unit} is {dimension_name(gexps)}, {what} is "
@@ -243,7 +245,7 @@ def to_unit(value, unit: str, what: str = "value", definitions: dict | None = No
 
 def _given_unit(g: Given, what, definitions):
     try:
-        return _resolve(g.unit, definitions)
+        return resolve(g.unit, definitions)
     except UnitError as e:
         raise UnitError(f"{e} (for {what})") from None
 
@@ -276,7 +278,7 @@ class Units:
         if v.unit in defs:
             d = defs[v.unit]
             return (d.exponents, d.factor, d.offset), defs
-        return _resolve(v.unit, defs), defs
+        return resolve(v.unit, defs), defs
 
     def convert(self, name: str, value, *, difference: bool = False):
         """``value`` for the variable ``name``, in its unit: a number is returned as it is
@@ -317,7 +319,7 @@ class Units:
         (for messages: a range shown in the unit the user typed)."""
         target, defs = self._variable_unit(name)
         exps, scale, offset = target
-        uexps, uscale, uoffset = _resolve(unit, defs)
+        uexps, uscale, uoffset = resolve(unit, defs)
         if uexps != exps:
             raise UnitError(f"{unit} is {dimension_name(uexps)}, {name} is "
                             f"{dimension_name(exps)}", name)
