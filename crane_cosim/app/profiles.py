@@ -38,7 +38,7 @@ from crane_drives import PiecewiseLinearRate, SmoothRate
 from ..engine import units
 
 __all__ = ["RateProfile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
-           "is_profile_word", "PAPER_SIGNALS"]
+           "is_profile_word", "is_constant", "PAPER_SIGNALS"]
 
 RateProfile = Callable[[float], float]
 
@@ -126,6 +126,18 @@ def is_profile_word(text: str) -> bool:
         return math.isfinite(float(text))
     except ValueError:
         return units.has_unit(text)
+
+
+def is_constant(text: str) -> bool:
+    """Whether the profile word ``text`` is a constant (a number, with or without a unit)."""
+    t = text.strip()
+    if t.lower() in ("paper1", "paper2"):
+        return False
+    try:
+        float(t)
+        return True
+    except ValueError:
+        return units.has_unit(t) and not Path(t).exists()
 
 
 def parse_profile(text: str, convert: Callable[[str], float] | None = None) -> RateProfile:

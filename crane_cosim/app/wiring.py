@@ -46,12 +46,12 @@ from ..engine.observers import (
     PeakRecorder,
     Progress,
 )
-from ..engine.ranges import check_ranges
+from ..engine.ranges import check_ranges, check_value
 from ..engine.slaves import SlaveError
 from ..engine.system import System, load_system
-from ..engine.units import UnitError
+from ..engine.units import UnitError, parse
 from .names import Relabel, system_name
-from .profiles import parse_profile
+from .profiles import is_constant, parse_profile
 from .scenarios import Scenario, get_scenario
 
 __all__ = ["RunSpec", "Recording", "Attachments", "RunPlan", "Wiring", "RunResult",
@@ -270,9 +270,13 @@ def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:
                     units.append(system.units())
                 return units[0].convert(name, text)
             try:
-                prof = parse_profile(prof, convert)
+                word = prof.strip()
+                prof = parse_profile(word, convert)
             except UnitError as e:
-                raise UnitError(f"drive {comp}.{var} {prof.strip()}: {e}", e.name) from None
+                raise UnitError(f"drive {comp}.{var} {word}: {e}", e.name) from None
+            if is_constant(word):             # a constant outside the input's range: now
+                g = parse(word)
+                check_value(system, f"{comp}.{var}", prof(0.0), g, "drive ")
         profiles[(comp, var)] = prof
     return profiles
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from .execution import split_name
 from .units import Given, UnitError, parse
 
-__all__ = ["RangeError", "declared_ranges", "check_ranges", "convert_overrides"]
+__all__ = ["RangeError", "declared_ranges", "check_ranges", "check_value", "convert_overrides"]
 
 
 class RangeError(ValueError):
@@ -112,29 +112,43 @@ def check_ranges(system, parameter_set: str | None = None,
         names[(comp, var)] = name
     ranges: dict[str, dict] = {}
     for (comp, var), (v, origin) in values.items():
-        if comp not in system.components or isinstance(v, bool) \
-                or not isinstance(v, numbers.Real):
-            continue
-        if comp not in ranges:
-            ranges[comp] = declared_ranges(system.components[comp].fmu)
-        if var not in ranges[comp]:
-            continue
-        lo, hi, unit, typ = ranges[comp][var]
-        if typ == "Integer" and not (isinstance(v, numbers.Integral)
-                                     and -2**31 <= v < 2**31):
-            continue                                    # the setter names the type problem
-        if not (lo <= v <= hi):                         # NaN too
-            u = f" {unit}" if unit and unit != "1" else ""
-            fmu = system.components[comp].fmu.name
-            g = typed.get(names.get((comp, var)))
-            if g is not None and g.unit is not None and origin == "":
-                units = system.units()
-                name = names[(comp, var)]
-                lo_t, hi_t = (units.express(name, b, g.unit) if math.isfinite(b) else b
-                              for b in (lo, hi))
-                raise RangeError(f"{comp}.{var} = {g.text} ({_text(v)}{u}) is outside its "
-                                 f"range [{_text(lo_t)}, {_text(hi_t)}] {g.unit} = "
-                                 f"[{_text(lo)}, {_text(hi)}]{u} ({fmu} min/max)")
-            raise RangeError(f"{comp}.{var} = {v!r}{u}{origin} is outside its range "
-                             f"[{_text(lo)}, {_text(hi)}]{u} ({fmu} min/max)")
+        _check(system, comp, var, v, origin, typed.get(names.get((comp, var))), ranges)
     return overrides
+
+
+def check_value(system, name: str, value, given=None, label: str = "") -> None:
+    """Refuse (:class:`RangeError`) ``value`` (in the variable's unit) of the variable
+    ``name`` of ``system`` outside its FMU's declared range; ``given``: the value as typed
+    (a :class:`~.units.Given`: the message shows its unit too); ``label`` goes before the
+    name (``"drive "``). Unknown names are left alone."""
+    try:
+        comp, var = split_name(name)
+    except ValueError:
+        return
+    _check(system, comp, var, value, "", given, {}, label)
+
+
+def _check(system, comp, var, v, origin, g, ranges, label="") -> None:
+    if comp not in system.components or isinstance(v, bool) \
+            or not isinstance(v, numbers.Real):
+        return
+    if comp not in ranges:
+        ranges[comp] = declared_ranges(system.components[comp].fmu)
+    if var not in ranges[comp]:
+        return
+    lo, hi, unit, typ = ranges[comp][var]
+    if typ == "Integer" and not (isinstance(v, numbers.Integral) and -2**31 <= v < 2**31):
+        return                                          # the setter names the type problem
+    if lo <= v <= hi:                                   # NaN is outside
+        return
+    u = f" {unit}" if unit and unit != "1" else ""
+    fmu = system.components[comp].fmu.name
+    if g is not None and g.unit is not None and origin == "":
+        units = system.units()
+        lo_t, hi_t = (units.express(f"{comp}.{var}", b, g.unit) if math.isfinite(b) else b
+                      for b in (lo, hi))
+        raise RangeError(f"{label}{comp}.{var} = {g.text} ({_text(v)}{u}) is outside its "
+                         f"range [{_text(lo_t)}, {_text(hi_t)}] {g.unit} = "
+                         f"[{_text(lo)}, {_text(hi)}]{u} ({fmu} min/max)")
+    raise RangeError(f"{label}{comp}.{var} = {v!r}{u}{origin} is outside its range "
+                     f"[{_text(lo)}, {_text(hi)}]{u} ({fmu} min/max)")

@@ -298,14 +298,14 @@ def system_interface(ssp: str | Path, units: bool = False):
     return (variables, connected, sys_units) if units else (variables, connected)
 
 
-def _converted(f: Fault, units) -> Fault:
+def _converted(f: Fault, units, source: str = "") -> Fault:
     """``f`` with its texts with a unit (``value``, ``sigma``, ``max``: the target's unit)
     converted by ``units`` (:class:`~crane_cosim.engine.units.Units`)."""
     texts = {k: v for k, v in f.params.items() if k in ("value", "sigma", "max")
              and isinstance(v, str)}
     if not texts:
         return f
-    w = f"fault {f.index} ({f.kind})"
+    w = (f"{source}: " if source else "") + f"fault {f.index} ({f.kind})"
     if units is None:
         k, v = next(iter(texts.items()))
         raise FaultError(f"{w}: {k} {v!r} has a unit, and no system's units were given to "
@@ -322,7 +322,10 @@ def _converted(f: Fault, units) -> Fault:
         except UnitError as e:
             raise FaultError(f"{w}: {k} {v!r}: {e}") from None
     out = replace(f, params=params)
-    check_converted(out)
+    try:
+        check_converted(out)
+    except FaultError as e:
+        raise FaultError((f"{source}: " if source else "") + str(e)) from None
     return out
 
 
@@ -358,7 +361,7 @@ def build_manipulators(schedule: FaultSchedule, variables: dict, connected=(), *
         k = f.kind
         if k in ("freeze", "offset", "noise", "delay"):
             _need(f, f.target, "output", variables)
-            f = _converted(f, units)
+            f = _converted(f, units, schedule.source)
             rest.append({"freeze": FreezeFault, "offset": OffsetFault, "noise": NoiseFault,
                          "delay": DelayFault}[k](f))
         elif k == "gust":
@@ -373,7 +376,7 @@ def build_manipulators(schedule: FaultSchedule, variables: dict, connected=(), *
             first.append(DriveStuckFault(f, rate))
         elif k == "drive-limit":
             _need(f, f.target, "input", variables, connected)
-            rest.append(DriveLimitFault(_converted(f, units)))
+            rest.append(DriveLimitFault(_converted(f, units, schedule.source)))
         elif k == "drop":
             if f.target == "states":
                 if drop_states == "skip":
