@@ -243,6 +243,27 @@ def test_a_drive_profile_with_a_unit(fmus):
         parse_profile("1.8 deg/s")                         # no input, no unit to convert to
 
 
+def test_a_csv_profile_with_units_in_its_header(fmus, tmp_path):
+    from crane_cosim.app.wiring import RunSpec, plan_run
+
+    (tmp_path / "p.csv").write_text("time [min],rate [deg/s],hoist\n0,0,0.1\n1,6,0.3\n")
+    plan = plan_run(RunSpec("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0,
+                            drives={"slew.rate.cmd": f"{tmp_path / 'p.csv'}:rate",
+                                    "hoist.rate.cmd": f"{tmp_path / 'p.csv'}:hoist"}))
+    try:
+        slew, hoist = plan.profiles[("crane", "slew.rate.cmd")], \
+            plan.profiles[("crane", "hoist.rate.cmd")]
+        assert slew(30.0) == pytest.approx(3 * DEG, rel=1e-12)     # half-way: 3 deg/s
+        assert slew(90.0) == pytest.approx(6 * DEG, rel=1e-12)     # held after the last row
+        assert hoist(30.0) == pytest.approx(0.2, rel=1e-12)        # no unit: m/s
+    finally:
+        plan.close()
+    (tmp_path / "bad.csv").write_text("time,rate [kg]\n0,0\n1,6\n")
+    with pytest.raises(ValueError, match="kg is a mass, crane.slew.rate.cmd is an angular"):
+        plan_run(RunSpec("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0,
+                         drives={"slew.rate.cmd": str(tmp_path / "bad.csv")}))
+
+
 def test_units_in_a_fault_file(fmus, tmp_path):
     from crane_cosim.faults import (
         FaultError,

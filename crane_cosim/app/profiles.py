@@ -10,8 +10,9 @@ A profile is a callable ``rate(t) -> float``. Three kinds, for slew, luffing and
 
 :func:`parse_profile` turns a command-line word into one: a number, a number with a unit
 (``1.8deg/s``, ``0.2 m/s``: converted to the input's unit, :mod:`crane_cosim.engine.units`),
-``paper1``, ``paper2`` or ``file.csv[:column]``. A bare number is in the input's unit (rad/s
-for slew and luff, m/s for the hoist).
+``paper1``, ``paper2`` or ``file.csv[:column]`` (a header cell may carry its column's unit:
+``time [min]``, ``rate [deg/s]``). A bare number is in the input's unit (rad/s for slew and
+luff, m/s for the hoist).
 
 The paper's signals (docs/model.md section 13; the figures give the plateaus, the ramp lengths are
 our choice, read off the figures' acceleration peaks where they are legible):
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from pathlib import Path
 from typing import Callable
 
@@ -77,9 +79,23 @@ def constant(value: float) -> RateProfile:
     return _Rate(SmoothRate(v0=v), f"{v:g}")
 
 
-def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
+_HEADER_UNIT = re.compile(r"^(.*?)\s*\[([^\[\]]+)\]$")
+
+
+def _header(cell: str) -> tuple[str, str | None]:
+    """``"rate [deg/s]"`` -> ``("rate", "deg/s")``; ``"rate"`` -> ``("rate", None)``."""
+    m = _HEADER_UNIT.match(cell.strip())
+    return (m.group(1), m.group(2).strip()) if m and m.group(1) else (cell.strip(), None)
+
+
+def csv_profile(path: str | Path, column: str | None = None,
+                convert: Callable[[str], float] | None = None) -> RateProfile:
     """Piecewise-linear profile from a CSV file with a header: a ``time`` column (s) and the
-    value column ``column`` (default: the second column)."""
+    value column ``column`` (default: the second column). A header cell may name its
+    column's unit in brackets, ``time [min]``, ``rate [deg/s]``: the times are converted to
+    s, the values by ``convert`` (a text with a unit -> the input's unit, as
+    :meth:`crane_cosim.engine.units.Units.convert`); without a unit, the values are in the
+    input's unit."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
@@ -91,9 +107,10 @@ def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
     if len(rows) < 2:
         raise ValueError(f"{path}: needs a header and at least one row")
     header = [h.strip() for h in rows[0]]
-    if "time" not in header:
+    names = [_header(h)[0] for h in header]
+    if "time" not in names:
         raise ValueError(f"{path}: no 'time' column in header {header}")
-    it = header.index("time")
+    it = names.index("time")
     if column is None:
         others = [i for i in range(len(header)) if i != it]
         if not others:
@@ -101,6 +118,8 @@ def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
         ic = others[0]
     elif column in header:
         ic = header.index(column)
+    elif column in names:
+        ic = names.index(column)
     else:
         raise ValueError(f"{path}: no column {column!r}; columns: {header}")
     try:
@@ -111,6 +130,21 @@ def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
     bad = [v for v in times + values if not math.isfinite(v)]
     if bad:
         raise ValueError(f"{path}: non-finite value {bad[0]!r} in the table")
+    time_unit, value_unit = _header(header[it])[1], _header(header[ic])[1]
+    try:
+        if time_unit is not None:                       # affine: two points convert all
+            t0 = units.to_unit(f"0 {time_unit}", "s", "time")
+            t1 = units.to_unit(f"1 {time_unit}", "s", "time") - t0
+            times = [t0 + t1 * t for t in times]
+        if value_unit is not None:
+            if convert is None:
+                raise ValueError(f"the column {header[ic]!r} has a unit: give the profile as "
+                                 "a drive of a run (the input's unit converts it)")
+            v0 = convert(f"0 {value_unit}")
+            v1 = convert(f"1 {value_unit}") - v0
+            values = [v0 + v1 * v for v in values]
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
     if any(b <= a for a, b in zip(times, times[1:])):
         raise ValueError(f"{path}: the time column must increase strictly")
     return _Rate(PiecewiseLinearRate(times, values), f"{path.name}:{header[ic]}")
@@ -163,4 +197,4 @@ def parse_profile(text: str, convert: Callable[[str], float] | None = None) -> R
     if not Path(path).exists():
         raise ValueError(f"profile {text!r} is neither a number (with or without a unit), "
                          "paper1/paper2, nor an existing CSV file")
-    return csv_profile(path, col or None)
+    return csv_profile(path, col or None, convert)

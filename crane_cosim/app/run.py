@@ -45,9 +45,11 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     """Run ``scenario`` (a name of :data:`~.scenarios.SCENARIOS`, a :class:`Scenario`, or
     None for a bare SSP run with its default parameter set and no drives).
 
-    ``overrides``: ``{"crane.payload.mass": 2e4, ...}`` on top of the parameter set;
-    ``drives``: ``{"component.input": profile}`` (a callable of t or a profile word; a bare
-    input name means the scenario's driven component) replacing the scenario's; ``seed``:
+    ``overrides``: ``{"crane.payload.mass": 2e4, ...}`` on top of the parameter set (a
+    value may be a text with a unit, ``"20 t"``, converted by the FMU's unit definitions:
+    :mod:`crane_cosim.engine.units`); ``drives``: ``{"component.input": profile}`` (a
+    callable of t or a profile word, ``"1.8 deg/s"`` too; a bare input name means the
+    scenario's driven component) replacing the scenario's; ``seed``:
     the wind's seed; ``record``: ``"component.variable"`` names (default: the scenario's
     list, or every output of any other SSP); ``keep``: which recorded columns to keep in
     memory (``"all"``, a list, or None); ``out_dir=None`` writes no CSV; ``name``: the CSV's

@@ -102,7 +102,9 @@ class RunSpec:
     :class:`~crane_cosim.engine.system.System` is taken over); ``parameter_set``: default the
     scenario's; ``stop_time``: s from the start time (default the scenario's, else the SSP's
     default experiment); ``step``, ``output_interval``: s; ``overrides``:
-    ``{"component.variable": value}`` on top of the parameter set; ``drives``:
+    ``{"component.variable": value}`` on top of the parameter set (a value may be a text
+    with a unit, ``"75deg"``: converted to the variable's unit by
+    :func:`~crane_cosim.engine.ranges.check_ranges`); ``drives``:
     ``{"component.input": profile}`` (a callable of t or a profile word; a bare input name
     means the scenario's driven component) replacing the scenario's; ``seed``: the wind's
     seed (``wind.seed``). ``on_grid``: the stop time must be a whole number of steps (False:

@@ -166,7 +166,8 @@ PROFILE (--slew, --luff, --hoist): the rate command over time, one of
   paper1, paper2      the paper's slew signals 1 (1.8 deg/s, 10-75 s) and 2 (3 deg/s,
                       110-180 s), sinusoidal ramps
   FILE.csv[:COLUMN]   a table with a 'time' column [s] and the rate column (default: the
-                      first column that is not 'time'), linear between rows
+                      first column that is not 'time'), linear between rows; a header
+                      cell may name its unit: 'time [min]', 'rate [deg/s]'
 Values of --set are a bare number in the FMU's unit (SI: rad, m, kg, m/s, ...; `crane-cosim
 list variables` shows each unit) or a number with a unit, converted by the FMU's unit
 definitions: 75deg, 50t (tonnes), 12km/h, "0.5 m" (docs/master.md, Units)."""
