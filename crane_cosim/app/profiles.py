@@ -162,6 +162,12 @@ def is_profile_word(text: str) -> bool:
         return units.has_unit(text)
 
 
+def _csv_word(t: str) -> tuple[str, str, bool]:
+    """``(path, column, whether the file exists)`` of a ``file.csv[:column]`` word."""
+    path, _, col = t.rpartition(":") if ":" in t and not Path(t).exists() else (t, "", "")
+    return path, col, Path(path).exists()
+
+
 def is_constant(text: str) -> bool:
     """Whether the profile word ``text`` is a constant (a number, with or without a unit)."""
     t = text.strip()
@@ -171,7 +177,7 @@ def is_constant(text: str) -> bool:
         float(t)
         return True
     except ValueError:
-        return units.has_unit(t) and not Path(t).exists()
+        return units.has_unit(t) and not _csv_word(t)[2]
 
 
 def parse_profile(text: str, convert: Callable[[str], float] | None = None) -> RateProfile:
@@ -188,13 +194,13 @@ def parse_profile(text: str, convert: Callable[[str], float] | None = None) -> R
         value = None
     if value is not None:
         return constant(value)              # refuses a non-finite value by name
-    if units.has_unit(t) and not Path(t).exists():
+    path, col, exists = _csv_word(t)
+    if units.has_unit(t) and not exists:
         if convert is None:
             raise ValueError(f"profile {text!r}: a value with a unit needs the input it "
                              "drives (give it as a drive of a run)")
         return constant(convert(t))
-    path, _, col = t.rpartition(":") if ":" in t and not Path(t).exists() else (t, "", "")
-    if not Path(path).exists():
+    if not exists:
         raise ValueError(f"profile {text!r} is neither a number (with or without a unit), "
                          "paper1/paper2, nor an existing CSV file")
     return csv_profile(path, col or None, convert)
