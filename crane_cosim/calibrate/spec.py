@@ -191,14 +191,16 @@ def _seconds(v, err, key, what="a number > 0 (s)"):
     return v
 
 
-def _check_parameter(err, label, s, b, lg) -> None:
+def _check_parameter(err, label, s, b, lg, unit: str = "") -> None:
+    u = f" {unit}" if unit and unit != "1" else ""
     if not b[0] < b[1]:
-        raise err(f"{label} bounds", f"reversed or empty: low {b[0]!r} must be < high "
-                  f"{b[1]!r}")
+        raise err(f"{label} bounds", f"reversed or empty: low {b[0]!r}{u} must be < high "
+                  f"{b[1]!r}{u}")
     if not b[0] <= s <= b[1]:
-        raise err(f"{label} start", f"{s!r} is outside the bounds {list(b)}")
+        raise err(f"{label} start", f"{s!r}{u} is outside the bounds {list(b)}{u}")
     if lg and b[0] <= 0:
-        raise err(f"{label} bounds", f"a log-scale parameter needs bounds > 0, got {list(b)}")
+        raise err(f"{label} bounds", f"a log-scale parameter needs bounds > 0, got "
+                  f"{list(b)}{u}")
 
 
 def parse_spec(source: str | Path | dict, name: str | None = None) -> Spec:
@@ -481,7 +483,7 @@ def validate_spec(spec: Spec, system) -> None:
                       "Real parameters can be fitted")
         p.start = float(convert(f"{label} start", p.key, p.start))
         p.low, p.high = (float(convert(f"{label} bounds", p.key, b)) for b in (p.low, p.high))
-        _check_parameter(err, label, p.start, (p.low, p.high), p.log)
+        _check_parameter(err, label, p.start, (p.low, p.high), p.log, units.unit(p.key))
     for base in spec.sets.values():
         if base not in system.parameter_sets:
             raise err("[output] sets", f"the SSP has no parameter set {base!r}; valid: "
