@@ -169,15 +169,37 @@ def cli(*args, env=None):
     return r.returncode, r.stdout, r.stderr
 
 
+@pytest.fixture(scope="module")
+def hollow_ssp(fmus, tmp_path_factory):
+    """The session's SSP as a folder whose FMUs hold their modelDescription.xml only: what
+    the master reads before it instantiates anything is all there; an FMU instantiated
+    would have no binary."""
+    import io
+    import zipfile
+
+    out = tmp_path_factory.mktemp("hollow") / "ssp"
+    with zipfile.ZipFile(fmus["SSP"]) as z:
+        for n in z.namelist():
+            (out / n).parent.mkdir(parents=True, exist_ok=True)
+            if n.endswith(".fmu"):
+                md = zipfile.ZipFile(io.BytesIO(z.read(n))).read("modelDescription.xml")
+                with zipfile.ZipFile(out / n, "w") as f:
+                    f.writestr("modelDescription.xml", md)
+            else:
+                (out / n).write_bytes(z.read(n))
+    return out
+
+
 def test_the_command_line_refuses_a_wrong_dimension_or_range_before_any_fmu_is_instantiated(
-        fmus, tmp_path):
-    """Each refusal: exit 2, its one line, no results folder, and in a fresh cache nothing but
-    the SSP unpacked (an instantiated FMU is unpacked there first); then a run that starts
-    unpacks both FMUs, so the observation can fail, and its CSV holds the converted values."""
+        hollow_ssp, tmp_path):
+    """Each refusal: exit 2, its one line, no results folder, and nothing unpacked into a
+    fresh cache (an FMU is unpacked there to be instantiated, and these have no binary);
+    then a value that fits: the run goes on to instantiate, and fails there, so the
+    observation can fail."""
     cache = tmp_path / "cache"
     env = {**os.environ, "CRANE_COSIM_CACHE": str(cache)}
     out = tmp_path / "out"
-    common = ["--ssp", fmus["SSP"], "--out", out, "--no-plots", "--no-progress"]
+    common = ["--ssp", hollow_ssp, "--out", out, "--no-plots", "--no-progress"]
     cases = [
         (["--set", "crane.luff.angle.start=75kg"],
          "crane-cosim: --set crane.luff.angle.start=75kg: kg is a mass, "
@@ -185,6 +207,9 @@ def test_the_command_line_refuses_a_wrong_dimension_or_range_before_any_fmu_is_i
         (["--set", "crane.luff.angle.start=95deg"],
          "crane-cosim: crane.luff.angle.start = 95deg (1.65806 rad) is outside its range "
          "[0, 90] deg = [0, 1.5708] rad (Crane.fmu min/max)"),
+        (["--set", "crane.payload.mass=20000 t"],
+         "crane-cosim: crane.payload.mass = 20000 t (2e+07 kg) is outside its range "
+         "[0.001, 10000] t = [1, 1e+07] kg (Crane.fmu min/max)"),
         (["--slew", "75kg"],
          "crane-cosim: --slew 75kg: kg is a mass, crane.slew.rate.cmd is an angular rate "
          "(rad/s)"),
@@ -196,22 +221,44 @@ def test_the_command_line_refuses_a_wrong_dimension_or_range_before_any_fmu_is_i
         rc, _, err = cli("run", *common, *args, env=env)
         assert rc == 2, (args, err)
         assert err.splitlines()[0] == first, (args, err)
-        assert len(err.strip().splitlines()) == 1 and not out.exists(), (args, err)
-    unpacked = [p for p in (cache / "unpacked").iterdir() if p.is_dir()]
-    assert len(unpacked) == 1 and (unpacked[0] / "SystemStructure.ssd").exists(), unpacked
-    # the control: a run that starts unpacks Crane.fmu and Wind.fmu, with the values converted
-    rc, _, err = cli("run", *common, "--stop", "0.02", "--output-interval", "0.01",
+        assert len(err.strip().splitlines()) == 1, (args, err)
+        assert not out.exists() and not cache.exists(), args
+    # the control: values that fit pass the checks, and the FMUs are unpacked to start
+    rc, _, err = cli("run", *common, "--set", "crane.luff.angle.start=75deg", "--slew",
+                     "1.8 deg/s", env=env)
+    assert rc != 0 and "shared library" in err, err
+    assert [p for p in (cache / "unpacked").iterdir() if p.is_dir()], err
+
+
+def test_values_with_units_reach_the_fmus(fmus, tmp_path):
+    """Through the command line on the real SSP: the CSV holds the converted values."""
+    out = tmp_path / "out"
+    rc, _, err = cli("run", "--ssp", fmus["SSP"], "--out", out, "--no-plots", "--no-progress",
+                     "--stop", "0.02", "--output-interval", "0.01",
                      "--set", "crane.luff.angle.start=75deg", "--set", "crane.payload.mass=40t",
-                     "--slew", "1.8 deg/s", "--record", "crane.slew.rate.cmd,crane.luff.angle",
-                     env=env)
+                     "--slew", "1.8 deg/s", "--record", "crane.slew.rate.cmd,crane.luff.angle")
     assert rc == 0, err
-    assert len([p for p in (cache / "unpacked").iterdir() if p.is_dir()]) == 3
     rows = (out / "paper-slew-50t.csv").read_text().splitlines()
-    assert rows[0] == "time,crane.slew.rate.cmd,crane.luff.angle"
+    assert rows[0] == "time,crane.slew.rate.cmd,crane.luff.angle" and len(rows) == 4
     for row in rows[1:]:
         _, rate, angle = map(float, row.split(","))
         assert rate == pytest.approx(1.8 * DEG, rel=1e-15)
         assert angle == pytest.approx(75 * DEG, rel=1e-9)       # luffing does not move
+
+
+def test_overrides_with_units_in_the_plan(fmus):
+    from crane_cosim.app.wiring import RunSpec, plan_run
+
+    plan = plan_run(RunSpec("paper-slew-50t", ssp=fmus["SSP"], stop_time=1.0, overrides={
+        "crane.payload.mass": "40 t", "crane.luff.angle.start": "75deg",
+        "wind.mean.speed": "12km/h", "crane.rope.length.start": 55.0}))
+    try:
+        crane, wind = plan.parameters["crane"], plan.parameters["wind"]
+        assert crane["payload.mass"] == 40000.0 and crane["rope.length.start"] == 55.0
+        assert crane["luff.angle.start"] == pytest.approx(75 * DEG, rel=1e-15)
+        assert wind["mean.speed"] == pytest.approx(12 / 3.6, rel=1e-15)
+    finally:
+        plan.close()
 
 
 def test_list_shows_the_parameter_sets_values_with_their_units(fmus):
