@@ -26,6 +26,9 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
+from crane_cosim.build import current_build
+from crane_cosim.build.cache import ARTEFACTS
+
 ROOT = Path(__file__).resolve().parents[1]
 #: the communication step of the C host's runs, s
 H = 0.01
@@ -35,11 +38,18 @@ WIND_PARAMS = {"mean.speed": 9.35, "turbulence.intensity": 0.15, "onset.time": 0
 
 def build_fmus(out: Path) -> dict[str, Path]:
     """Run ``build_fmus.py`` in its own process (it must not share ours) into ``out``: the
-    FMUs and the SSP. ``CRANE_COSIM_TEST_BUILD=DIR`` takes an existing build in DIR instead
-    (for a developer's quick re-runs; never set in CI)."""
+    FMUs and the SSP, or a copy of ``./build`` where that is a complete, checked build of the
+    current inputs (its ``build-key``). ``CRANE_COSIM_TEST_BUILD=DIR`` takes an existing
+    build in DIR instead (for a developer's quick re-runs; never set in CI)."""
     prebuilt = os.environ.get("CRANE_COSIM_TEST_BUILD")
     if prebuilt:
         out = Path(prebuilt).resolve()
+    elif current_build(ROOT / "build"):
+        # ./build holds a complete, checked build of exactly these inputs (CI builds it just
+        # before the tests; crane_cosim.build.current_build): a copy of it is a fresh build
+        for name in ARTEFACTS:
+            shutil.copy2(ROOT / "build" / name, out / name)
+        prebuilt = str(out)
     r = None if prebuilt else subprocess.run(
         [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(out)],
         capture_output=True, text=True, timeout=600)

@@ -30,3 +30,22 @@ def test_crane_cosim_build_twice_the_second_reuses(tmp_path):
     assert (key / "CraneWind.ssp").stat().st_mtime_ns == stamp
     for name in ("Crane.fmu", "Wind.fmu", "CraneWind.ssp"):
         assert (tmp_path / "out" / name).read_bytes() == (key / name).read_bytes()
+
+
+def test_current_build_names_exactly_these_inputs(tmp_path):
+    """The tests copy ./build instead of building only where its build-key is the current
+    one and every artefact is there; a build of other inputs, an incomplete one or one
+    without a key is not taken."""
+    from crane_cosim.build import KEY_FILE, build_key, current_build
+    from crane_cosim.build.cache import ARTEFACTS
+
+    for a in ARTEFACTS:
+        (tmp_path / a).write_bytes(b"x")
+    assert not current_build(tmp_path)                      # no key: not a default build
+    (tmp_path / KEY_FILE).write_text(build_key() + "\n")
+    assert current_build(tmp_path)
+    (tmp_path / KEY_FILE).write_text(build_key() + "0\n")   # other inputs
+    assert not current_build(tmp_path)
+    (tmp_path / KEY_FILE).write_text(build_key())
+    (tmp_path / ARTEFACTS[-1]).unlink()                     # incomplete
+    assert not current_build(tmp_path)

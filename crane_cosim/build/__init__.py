@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_all"]
+__all__ = ["main", "build_all", "build_key", "current_build", "KEY_FILE"]
 
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
@@ -53,6 +53,9 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
     from .sources import FMUS
     from .ssp import SSP_FMUS, check_ssp, pack_ssp
 
+    full = names is None or set(names) == set(FMUS)
+    key = build_key() if full and check and not (stock_binary or host_python or stock_win64) \
+        else None                       # taken before the build reads its inputs
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:
@@ -103,8 +106,36 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
         if check:
             with progress.stage("CraneWindOne.ssp: check"):
                 check_ssp(one)
+    if key is not None:                 # a complete, checked default build: say of what
+        (out / KEY_FILE).write_text(key + "\n")
+    elif (out / KEY_FILE).exists():
+        (out / KEY_FILE).unlink()
     progress.done(f"built {', '.join(p.name for p in built.values())} into {out}")
     return built
+
+
+#: the file of a complete, checked default build that names its build key
+KEY_FILE = "build-key"
+
+
+def build_key() -> str:
+    """``<version>-<digest of every build input>``: two builds with the same key make the
+    same FMUs (the cache's folder name, :mod:`.cache`)."""
+    from .sources import inputs_digest, version
+
+    return f"{version()}-{inputs_digest()}"
+
+
+def current_build(folder: Path) -> bool:
+    """Whether ``folder`` holds a complete, checked default build of the current inputs."""
+    from .cache import ARTEFACTS
+
+    folder = Path(folder)
+    try:
+        key = (folder / KEY_FILE).read_text().strip()
+    except OSError:
+        return False
+    return key == build_key() and all((folder / a).is_file() for a in ARTEFACTS)
 
 
 def main(argv=None) -> int:

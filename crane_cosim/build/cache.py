@@ -27,7 +27,6 @@ import sys
 from pathlib import Path
 
 from ..engine.unpack import cache_root
-from .sources import inputs_digest, version
 from .ssp import SSP_NAME
 
 __all__ = ["cache_root", "cached_ssp", "shipped_ssp", "ensure_built", "ensure_build",
@@ -48,7 +47,9 @@ def shipped_ssp() -> Path | None:
 
 def cached_ssp() -> Path:
     """Where the SSP of the current build inputs lives in the cache (built or not)."""
-    return cache_root() / f"{version()}-{inputs_digest()}" / SSP_NAME
+    from . import build_key
+
+    return cache_root() / build_key() / SSP_NAME
 
 
 def ensure_build(quiet: bool = False) -> tuple[Path, bool]:
