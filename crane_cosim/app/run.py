@@ -19,6 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Sequence
 
+from .plots import PLOTS
 from .scenarios import Scenario
 from .wiring import (
     Attachments,
@@ -39,7 +40,7 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         out_dir: str | Path | None = "results", name: str | None = None, record=None,
         keep: Sequence[str] | str | None = "all", overrides: dict | None = None,
         drives: dict | None = None, seed: int | None = None, progress: bool | None = None,
-        plots: bool = False, observers: Sequence = (), manipulators: Sequence = (),
+        plots: bool | str = False, observers: Sequence = (), manipulators: Sequence = (),
         hooks: Sequence[Callable] = (), clock=None, extra_columns: Sequence = (),
         checkpoint=None, resume=None, peaks: Sequence[str] = ()) -> RunResult:
     """Run ``scenario`` (a name of :data:`~.scenarios.SCENARIOS`, a :class:`Scenario`, or
@@ -59,10 +60,14 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
     :class:`~.checkpoint.Resume` (the run continues from its state to the stop time; the
     CSV continues the earlier run's when found, ``data`` holds the rows after the resume).
     ``peaks``: columns whose largest magnitude over every step goes into ``res.peaks``.
+    ``plots``: ``"overview"`` (or True) writes the overview PNG beside the CSV, ``"all"`` the
+    single panels too (:func:`~.plots.plot_results`), False or ``"none"`` none.
 
     A keyword wrapper for scripts over :func:`~.wiring.build_run` (``RunSpec``,
     ``Recording``, ``Attachments``) and :meth:`~.wiring.Wiring.execute`.
     """
+    if plots not in (True, False, None, *PLOTS):
+        raise ValueError(f"plots {plots!r}: one of {', '.join(PLOTS)} (or True, False)")
     w = build_run(
         RunSpec(scenario=scenario, ssp=ssp, parameter_set=parameter_set,
                 stop_time=stop_time, step=step, output_interval=output_interval,
@@ -72,9 +77,12 @@ def run(scenario: str | Scenario | None = "paper-slew-50t", *, ssp: str | Path |
         Attachments(manipulators=manipulators, observers=observers, hooks=hooks,
                     clock=clock, checkpoint=checkpoint, resume=resume))
     res = w.execute()
-    if plots and res.csv is not None:
+    which = "overview" if plots is True else (plots or "none")
+    if which != "none" and res.csv is not None:
         from ..engine.observers import read_csv
         from .plots import plot_results
 
-        res.plots = plot_results(read_csv(res.csv), Path(out_dir), res.csv.stem)
+        res.plots = plot_results(read_csv(res.csv), Path(out_dir), res.csv.stem,
+                                 w.plan.scenario, which=which,
+                                 peaks=res.peaks if resume is None else None)
     return res

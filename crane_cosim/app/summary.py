@@ -1,24 +1,80 @@
-"""The summary of a run beside the paper's numbers (docs/model.md section 13)."""
+"""The summary of a run beside the paper's numbers (docs/model.md section 13): each row with
+its difference from the paper's model, the relative difference and a verdict against a stated
+tolerance (:data:`TOLERANCE`), and the hook load with its dynamic factor.
+
+The paper's numbers are ``Scenario.paper`` (:mod:`.scenarios`), the one table the summary and
+the plots' reference lines (:mod:`.plots`) read."""
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..engine.observers import MemoryRecorder
+from .plots import dynamic_factor, static_tension
 from .scenarios import Scenario
 
-__all__ = ["summarize", "format_summary", "COLUMNS", "PEAKS"]
+__all__ = ["summarize", "format_summary", "hook_load", "run_baseline", "Row", "COLUMNS",
+           "PEAKS", "HOOK", "TOLERANCE", "BASELINE_OVERRIDES"]
 
 #: the recorded columns the summary reads (all a run must keep in memory for it)
 COLUMNS = ["crane.rope.length", "crane.boom.head.deflection.z", "crane.payload.swing.x",
            "crane.payload.swing.y", "crane.payload.pos.x", "crane.payload.pos.y"]
 
+#: the hook load's column: the summary reports it when it was recorded (keep it in memory too)
+HOOK = "crane.rope.tension"
 
 #: the columns whose peaks the summary reports: taken over every communication step
 #: (``run(..., peaks=PEAKS)``), not only the recorded rows
-PEAKS = ["crane.payload.swing.x", "crane.payload.swing.y"]
+PEAKS = ["crane.payload.swing.x", "crane.payload.swing.y", HOOK]
+
+#: the verdict's tolerance: a row agrees ("ok") when ``|ours - paper| <= TOLERANCE * |paper|``.
+#: 15 %: the paper's own model differs from its ADAMS reference by up to 15.2 % (luffing-plane
+#: swing) and 14.1 % (slewing-plane swing) (paper Sect. 4.2, docs/model.md section 13); a
+#: second implementation of the model agreeing with the paper within that is as close to it as
+#: the paper's model is to its own reference.
+TOLERANCE = 0.15
+
+#: what makes a run's windless baseline (:func:`run_baseline`): the same run without wind
+#: (the turbulence scales with the mean speed, so none is left)
+BASELINE_OVERRIDES = {"wind.mean.speed": 0.0}
+
+
+class Row(NamedTuple):
+    """One row of the summary: ``ours`` (NaN when it cannot be computed), the paper model's
+    and ADAMS's numbers (None: not reported), and the tolerance of the verdict."""
+
+    quantity: str
+    ours: float
+    paper: float | None
+    adams: float | None
+    tolerance: float = TOLERANCE
+
+    @property
+    def difference(self) -> float | None:
+        """``ours - paper`` (None without both)."""
+        if self.paper is None or self.ours != self.ours:
+            return None
+        return self.ours - self.paper
+
+    @property
+    def relative(self) -> float | None:
+        """``(ours - paper) / |paper|`` (None without both, or for a paper value of 0)."""
+        d = self.difference
+        if d is None or self.paper == 0:
+            return None
+        return d / abs(self.paper)
+
+    @property
+    def verdict(self) -> str | None:
+        """"ok" within the tolerance, "off" outside it, None when there is nothing to
+        compare."""
+        r = self.relative
+        if r is None:
+            return None
+        return "ok" if abs(r) <= self.tolerance else "off"
 
 
 def _peak_deg(data, col):
@@ -33,13 +89,14 @@ def _step_peak(peaks, data, col) -> float:
 
 def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
               parameters: dict | None = None, ssp=None, peaks: dict | None = None
-              ) -> list[tuple]:
-    """Rows ``(quantity, ours, paper model, ADAMS)`` for the quantities the paper reports for
-    ``sc``; ``baseline`` is the recorded data of ``sc.baseline`` (the same case without
-    wind), needed for the wind increments; ``parameters`` the applied parameter values
-    ``{component: {variable: value}}`` and ``ssp`` the system, needed for the static wind
-    shift; ``peaks`` (``RunResult.peaks``) the peaks over every step, used for the peak
-    rows (the increments compare recorded rows with the baseline's recorded rows)."""
+              ) -> list[Row]:
+    """The rows (:class:`Row`: quantity, ours, paper model, ADAMS) of the quantities the
+    paper reports for ``sc``; ``baseline`` is the recorded data of the windless baseline
+    (:func:`run_baseline`: the same run without wind), needed for the wind increments;
+    ``parameters`` the applied parameter values ``{component: {variable: value}}`` and
+    ``ssp`` the system, needed for the static wind shift; ``peaks`` (``RunResult.peaks``)
+    the peaks over every step, used for the peak rows (the increments compare recorded rows
+    with the baseline's recorded rows)."""
     rows = []
     static = None
     t = data["time"]
@@ -74,8 +131,41 @@ def summarize(sc: Scenario, data: dict, baseline: dict | None = None,
                 dx = data["crane.payload.pos.x"] - baseline["crane.payload.pos.x"]
                 dy = data["crane.payload.pos.y"] - baseline["crane.payload.pos.y"]
                 ours = 1e3 * float(np.max(np.hypot(dx, dy)))
-        rows.append((q, ours, paper, adams))
+        rows.append(Row(q, ours, paper, adams))
     return rows
+
+
+def hook_load(data: dict, peaks: dict | None = None) -> dict | None:
+    """The hook load of a run: ``{"static_N", "peak_N", "peak_time_s", "dynamic_factor"}``
+    (the factor is peak over static, :func:`~.plots.dynamic_factor`; the static tension
+    :func:`~.plots.static_tension`: the rope tension at the start, in static equilibrium),
+    None when the rope tension was not recorded."""
+    if HOOK not in data or not len(data[HOOK]):
+        return None
+    peak, at, df = dynamic_factor(data, peaks)
+    return {"static_N": static_tension(data), "peak_N": peak, "peak_time_s": at,
+            "dynamic_factor": df}
+
+
+def run_baseline(spec, *, hooks=(), progress: bool | None = False):
+    """The windless baseline of a run: the :class:`~.wiring.RunSpec` ``spec`` again (the same
+    SSP, parameter set, overrides, drives, stop time, step and output interval) with
+    :data:`BASELINE_OVERRIDES` on top, through the execution core (:mod:`.wiring`), recording
+    :data:`COLUMNS` to memory only (no CSV). Returns its :class:`~.wiring.RunResult`. For
+    ``paper-wind-10t`` it is the run of ``paper-slew-10t``, whose parameter set is the wind
+    case's without the wind; a CSV of an earlier run is never read instead, since a CSV does
+    not record the options it was run with."""
+    from dataclasses import replace
+
+    from .wiring import Attachments, Recording, build_run
+
+    base = replace(spec, overrides={**dict(spec.overrides or {}), **BASELINE_OVERRIDES},
+                   seed=None)
+    label = getattr(spec.scenario, "name", spec.scenario)
+    w = build_run(base, Recording(out_dir=None, name=f"{label} (windless baseline)",
+                                  record=COLUMNS, keep="all", progress=progress),
+                  Attachments(hooks=hooks))
+    return w.execute()
 
 
 def static_wind_response(ssp, parameters: dict) -> tuple[float, float]:
@@ -108,24 +198,38 @@ def static_wind_response(ssp, parameters: dict) -> tuple[float, float]:
     return uz_w - uz_0, off_w
 
 
-def format_summary(sc: Scenario, rows: list[tuple], note: str = "",
-                   parameter_set: str | None = None) -> str:
-    """The table: ours, the paper's model, ADAMS, and ours minus the paper's model (the
-    residual a calibration to the paper minimises). ``parameter_set``: named in the header
-    when it is not the scenario's own."""
-    w = max(len(r[0]) for r in rows) if rows else 10
+def format_summary(sc: Scenario, rows: list[Row], note: str = "",
+                   parameter_set: str | None = None, hook: dict | None = None) -> str:
+    """The table: ours, the paper's model, ADAMS, ours minus the paper's model (the residual a
+    calibration to the paper minimises), that relative to the paper's model and the verdict
+    against :data:`TOLERANCE` (stated under the table); then the hook load ``hook``
+    (:func:`hook_load`) when given. ``parameter_set``: named in the header when it is not
+    the scenario's own."""
+    rows = [r if isinstance(r, Row) else Row(*r) for r in rows]
+    w = max(len(r.quantity) for r in rows) if rows else 10
     head = f"{sc.name}: {sc.description}"
     if parameter_set and parameter_set != sc.parameter_set:
         head += f"; parameter set {parameter_set}"
     out = [head,
            f"  {'quantity':<{w}}  {'crane-cosim':>11}  {'paper':>8}  {'ADAMS':>8}  "
-           f"{'- paper':>8}"]
-    for q, ours, paper, adams in rows:
-        o = "n/a" if ours != ours else f"{ours:.2f}"
-        a = "" if adams is None else f"{adams:.2f}"
-        pp = "" if paper is None else f"{paper:.2f}"
-        d = "" if paper is None or ours != ours else f"{ours - paper:+.2f}"
-        out.append(f"  {q:<{w}}  {o:>11}  {pp:>8}  {a:>8}  {d:>8}")
+           f"{'- paper':>8}  {'rel.':>8}  verdict"]
+    for r in rows:
+        o = "n/a" if r.ours != r.ours else f"{r.ours:.2f}"
+        a = "" if r.adams is None else f"{r.adams:.2f}"
+        pp = "" if r.paper is None else f"{r.paper:.2f}"
+        d = "" if r.difference is None else f"{r.difference:+.2f}"
+        rel = "" if r.relative is None else f"{100 * r.relative:+.1f} %"
+        v = "n/a" if r.verdict is None else r.verdict
+        out.append(f"  {r.quantity:<{w}}  {o:>11}  {pp:>8}  {a:>8}  {d:>8}  {rel:>8}  {v}")
+    tols = sorted({r.tolerance for r in rows if r.verdict is not None})
+    if tols:
+        out.append(f"  verdict: ok = within {', '.join(f'{100 * t:g}' for t in tols)} % of the "
+                   "paper's model (its own difference from ADAMS: up to 15.2 %, paper "
+                   "Sect. 4.2)")
+    if hook:
+        out.append(f"  hook load: static {hook['static_N'] / 1e3:.1f} kN (rope tension at the "
+                   f"start), peak {hook['peak_N'] / 1e3:.1f} kN at t = "
+                   f"{hook['peak_time_s']:g} s: dynamic factor {hook['dynamic_factor']:.3f}")
     if note:
         out.append(f"  {note}")
     return "\n".join(out)

@@ -18,7 +18,8 @@ from ._common import (
 
 def _cmd_run(a) -> int:
     from ..app.run import run
-    from ..app.summary import COLUMNS, PEAKS
+    from ..app.summary import COLUMNS, HOOK, PEAKS
+    from ..app.wiring import RunSpec
     from ..engine.files import check_stem, writable_file, writable_folder
 
     # everything that names a file is checked before anything loads or runs
@@ -48,14 +49,24 @@ def _cmd_run(a) -> int:
     if scenario is None and drives:
         drives = {f"crane.{k}": v for k, v in drives.items()}
     manipulators, extra, checkpoint, resume = faults_and_checkpoints(a)
+    plots = "none" if a.no_plots else a.plots
+    # what the run is: the summary's windless baseline repeats it (app.summary.run_baseline)
+    spec = RunSpec(scenario=scenario, ssp=a.ssp, parameter_set=a.parameter_set,
+                   stop_time=a.stop, step=a.step, output_interval=a.output_interval,
+                   overrides=dict(overrides), drives=dict(drives), seed=a.seed)
     with Interrupts() as intr:
         res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
                   step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
-                  record=record, keep=COLUMNS, overrides=overrides, drives=drives,
-                  seed=a.seed, plots=not a.no_plots,
+                  record=record, keep=COLUMNS + [HOOK], overrides=overrides, drives=drives,
+                  seed=a.seed, plots=plots,
                   progress=None if not a.no_progress else False, hooks=[intr.hook],
                   manipulators=manipulators, extra_columns=extra, checkpoint=checkpoint,
                   resume=resume, peaks=PEAKS if scenario is not None else ())
+        return _report(a, res, intr, out, scenario, resume, checkpoint, spec)
+
+
+def _report(a, res, intr, out, scenario, resume, checkpoint, spec) -> int:
+    """What ``run`` prints (text, or ``--json``) and its exit status."""
     if resume is not None and resume.note:
         print(f"crane-cosim: resume: {resume.note}", file=sys.stderr)
     end = res.end_time if res.end_time is not None else res.reached
@@ -64,7 +75,8 @@ def _cmd_run(a) -> int:
               "step_s": a.step, "start_time_s": res.start_time, "reached_s": end,
               "wall_s": res.wall_time, "csv": str(res.csv) if res.csv else None,
               "plots": [str(p) for p in res.plots], "checkpoint": None, "status": "done",
-              "refusal": None, "summary": None}
+              "refusal": None, "summary": None, "hook_load": None, "baseline": None,
+              "tolerance": None}
     text = print if not a.json else (lambda *args, **kw: None)
     if checkpoint is not None and checkpoint.written:
         report["checkpoint"] = {"path": str(checkpoint.path), "time_s": checkpoint.time,
@@ -77,17 +89,26 @@ def _cmd_run(a) -> int:
         text(f"results: {res.csv}")
     for p in res.plots:
         text(f"plot:    {p}")
-    rc = _run_outcome(a, res, intr, report, out, scenario, resume, text)
+    rc = _run_outcome(a, res, intr, report, out, scenario, resume, text, spec)
     if a.json:
         _print_json(report)
     return rc
 
 
-def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:
+def _run_outcome(a, res, intr, report, out, scenario, resume, text, spec) -> int:
     """The exit status of a finished run; the summary beside the paper into ``report`` and,
-    unless ``--json``, printed."""
+    unless ``--json``, printed. A scenario with a windless baseline (``paper-wind-10t``) runs
+    it here, through the execution core (:func:`~crane_cosim.app.summary.run_baseline`)."""
     from ..app.scenarios import get_scenario
-    from ..app.summary import COLUMNS, format_summary, summarize
+    from ..app.summary import (
+        BASELINE_OVERRIDES,
+        COLUMNS,
+        TOLERANCE,
+        format_summary,
+        hook_load,
+        run_baseline,
+        summarize,
+    )
     from ..engine.observers import read_csv
 
     if intr.signal is not None:
@@ -118,18 +139,40 @@ def _run_outcome(a, res, intr, report, out, scenario, resume, text) -> int:
     baseline = None
     note = ""
     if sc.baseline:
-        bl = out / f"{sc.baseline}.csv"
-        if bl.exists():
-            baseline = read_csv(bl)
+        base = run_baseline(spec, hooks=[intr.hook],
+                            progress=None if not a.no_progress else False)
+        if intr.signal is not None:
+            report["status"] = "interrupted"
+            kept = f"; {res.csv} keeps every row of the run" if res.csv else ""
+            print(f"interrupted in the windless baseline at t = {base.reached:g} s{kept}",
+                  file=sys.stderr)
+            return intr.exit_code
+        over = ", ".join(f"{k} = {v:g}" for k, v in BASELINE_OVERRIDES.items())
+        report["baseline"] = {"scenario": sc.baseline, "overrides": dict(BASELINE_OVERRIDES),
+                              "steps": base.steps, "wall_s": base.wall_time,
+                              "status": "done" if base.ok else "refused"}
+        if base.ok:
+            baseline = base.data
+            text(f"baseline: the same run without wind ({over}; {sc.baseline}'s case): "
+                 f"{base.steps} steps in {base.wall_time:.1f} s wall")
         else:
-            note = (f"(run `crane-cosim run {sc.baseline} --out {out}` first for the "
-                    "increments over the windless case)")
+            note = (f"(the windless baseline was refused at t = {base.error.time:.6g} s by "
+                    f"{base.error.component}: {base.error.message})")
     rows = summarize(sc, res.data, baseline, res.parameters, res.ssp,
                      res.peaks if resume is None else None)
-    report["summary"] = [{"quantity": q, "crane_cosim": None if ours != ours else ours,
-                          "paper": paper, "adams": adams} for q, ours, paper, adams in rows]
+    hook = hook_load(res.data, res.peaks if resume is None else None)
+
+    def num(v):
+        return None if v is None or v != v else v
+
+    report["summary"] = [{"quantity": r.quantity, "crane_cosim": num(r.ours),
+                          "paper": r.paper, "adams": r.adams, "difference": r.difference,
+                          "relative_difference": r.relative, "tolerance": r.tolerance,
+                          "verdict": r.verdict} for r in rows]
+    report["tolerance"] = TOLERANCE
+    report["hook_load"] = None if hook is None else {k: num(v) for k, v in hook.items()}
     report["note"] = note or None
-    text(format_summary(sc, rows, note, parameter_set=a.parameter_set))
+    text(format_summary(sc, rows, note, parameter_set=a.parameter_set, hook=hook))
     return 0
 
 
@@ -144,7 +187,9 @@ Values of --set are in the FMU's unit (SI: rad, m, kg, m/s, ...); `crane-cosim l
 variables` shows each unit."""
 
 #: the layouts of ``--json`` (a script checks ``schema`` before it reads the keys)
-RUN_SCHEMA = "crane-cosim/run/1"
+# run/2 = run/1 plus keys (summary rows: difference, relative_difference, tolerance,
+# verdict; hook_load, baseline, tolerance): nothing of run/1 removed or renamed
+RUN_SCHEMA = "crane-cosim/run/2"
 LIST_SCHEMA = "crane-cosim/list/1"
 
 
@@ -207,6 +252,7 @@ def _cmd_list(a) -> int:
 
 def _cmd_plot(a) -> int:
     from ..app.plots import plot_results
+    from ..app.scenarios import SCENARIOS, get_scenario
     from ..engine.files import writable_folder
     from ..engine.observers import read_csv
 
@@ -219,12 +265,18 @@ def _cmd_plot(a) -> int:
         raise UsageError(f"plot {csv}: no 'time' column (a results CSV of crane-cosim run or "
                          f"hil has one); its columns: {cols}")
     out = writable_folder(a.out, "--out") if a.out else csv.parent
-    for p in plot_results(data, out, csv.stem):
+    scenario = a.scenario if a.scenario is not None else (
+        csv.stem if csv.stem in SCENARIOS else None)
+    if scenario == "none":
+        scenario = None
+    for p in plot_results(data, out, csv.stem, scenario and get_scenario(scenario),
+                          which=a.plots):
         print(p)
     return 0
 
 
 def add_parsers(sub) -> None:
+    from ..app.plots import PLOTS
     from ..app.scenarios import SCENARIOS
 
     r = sub.add_parser(
@@ -245,7 +297,10 @@ def add_parsers(sub) -> None:
     r.add_argument("--record", metavar="COMP.VAR,...",
                    help="variables to record (default: the scenario's list, or every output "
                         "of another SSP)")
-    r.add_argument("--no-plots", action="store_true", help="write the CSV only")
+    r.add_argument("--plots", choices=PLOTS, default="overview",
+                   help="PNGs beside the CSV: the one overview <name>.png, 'all' adds each "
+                        "panel as <name>-<panel>.png, 'none' (default: overview)")
+    r.add_argument("--no-plots", action="store_true", help="write the CSV only (= --plots none)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true",
                    help=f"print the run's report and summary as JSON ({RUN_SCHEMA})")
@@ -281,4 +336,10 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("plot", help="plot a results CSV to PNG files")
     p.add_argument("csv", help="a results CSV of crane-cosim run or hil (with a time column)")
     p.add_argument("--out", help="folder for the PNGs (default: beside the CSV)")
+    p.add_argument("--plots", choices=[w for w in PLOTS if w != "none"], default="overview",
+                   help="the overview <stem>.png, or 'all': each panel as <stem>-<panel>.png "
+                        "too (default: overview)")
+    p.add_argument("--scenario", help="the scenario whose paper numbers are drawn as "
+                                      "reference lines (default: the CSV's stem when it names "
+                                      "one; 'none': no reference lines)")
     p.set_defaults(func=_cmd_plot)
