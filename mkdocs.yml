@@ -25,6 +25,7 @@ nav:
   - CraneWind.fmu (coupled): cranewind.md
   - FMU metadata and SSP sets: fmus-metadata.md
   - Master and scripting: master.md
+  - Results and plots: results.md
   - Examples: examples.md
   - Faults: faults.md
   - Checkpoint and resume: checkpoint.md

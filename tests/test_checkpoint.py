@@ -30,7 +30,7 @@ CASES = {
 @pytest.mark.parametrize("scenario", sorted(CASES))
 def test_interrupted_at_60_s_and_resumed_equals_the_uninterrupted_run(fmus, tmp_path,
                                                                        scenario):
-    common = [scenario, *CASES[scenario], "--ssp", fmus["SSP"], "--no-plots",
+    common = [scenario, *CASES[scenario], "--ssp", fmus["SSP"], "--no-plots", "--no-baseline",
               "--no-progress", "--name", "r"]
     crane_cosim("run", *common, "--stop", 150, "--out", tmp_path / "full")
     full = (tmp_path / "full" / "r.csv").read_bytes()
@@ -98,7 +98,8 @@ fraction = 0.3
 seed = 2
 """)
     common = ["paper-wind-10t", "--set", "wind.onset.time=5", "--ssp", fmus["SSP"],
-              "--slew", "0.02", "--no-plots", "--no-progress", "--name", "r", "--faults", sched,
+              "--slew", "0.02", "--no-plots", "--no-baseline", "--no-progress", "--name", "r",
+              "--faults", sched,
               "--fault-columns"]
     crane_cosim("run", *common, "--stop", 35, "--out", tmp_path / "full")
     ck = tmp_path / "ck"
@@ -139,7 +140,7 @@ def _interrupted(args, ck, signals):
 def test_sigint_writes_the_checkpoint_at_the_interruption_and_resume_continues(fmus,
                                                                                 tmp_path):
     common = ["paper-wind-10t", "--set", "wind.onset.time=20", "--ssp", fmus["SSP"],
-              "--no-plots", "--no-progress", "--name", "r", "--stop", 600]
+              "--no-plots", "--no-baseline", "--no-progress", "--name", "r", "--stop", 600]
     crane_cosim("run", *common, "--out", tmp_path / "full")
     ck = tmp_path / "ck"
     args = ["run", *common, "--out", tmp_path / "part", "--checkpoint", ck,

@@ -120,7 +120,7 @@ def test_json_outputs_carry_their_schema_and_documented_keys(fmus, tmp_path):
                        "--no-plots", "--no-progress", "--out", tmp_path, "--json")
     assert rc == 0, err
     d = json.loads(out)
-    assert d["schema"] == "crane-cosim/run/1" and d["status"] == "done"
+    assert d["schema"] == "crane-cosim/run/2" and d["status"] == "done"
     assert d["steps"] == 2000 and d["reached_s"] == pytest.approx(20.0)
     assert d["csv"] == str(tmp_path / "paper-slew-50t.csv")
     q = {r["quantity"]: r for r in d["summary"]}

@@ -243,14 +243,20 @@ def test_command_line_run_failure_exit_code_and_messages(fmus, tmp_path):
     assert "paper-wind-10t" in r.stdout and "crane.payload.swing.x" in r.stdout
 
 
+def files(folder):
+    """The names in ``folder`` but the hidden ones (the results' lock folder)."""
+    return sorted(p.name for p in folder.iterdir() if p.name[0] != ".")
+
+
 def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
     r = subprocess.run([*EXE, "run", "--ssp", str(fmus["SSP"]),
                         "--out", str(tmp_path), "--stop", "100"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    for suffix in ("", "-swing", "-boom-head-z", "-payload-offset", "-wind-speed", "-drive"):
-        png = tmp_path / f"paper-slew-50t{suffix}.png"
-        assert png.exists() and png.stat().st_size > 10_000, png
+    # one overview PNG by default (issue 23), nothing else beside the CSV
+    assert files(tmp_path) == ["paper-slew-50t.csv",
+                                                           "paper-slew-50t.png"]
+    assert (tmp_path / "paper-slew-50t.png").stat().st_size > 10_000
     # our number in the summary's first column, beside the paper's 2.60 (the run's own peak)
     row = next(line for line in r.stdout.splitlines() if "peak swing, slewing plane" in line)
     ours, paper = (float(v) for v in row.split("]")[1].split()[:2])
@@ -263,7 +269,22 @@ def test_command_line_main_job_writes_csv_plots_and_summary(fmus, tmp_path):
     r = subprocess.run([*EXE, "plot",
                         str(tmp_path / "paper-slew-50t.csv"), "--out", str(tmp_path / "p")],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and (tmp_path / "p" / "paper-slew-50t-swing.png").exists()
+    assert r.returncode == 0 and files(tmp_path / "p") == [
+        "paper-slew-50t.png"]
+    # each panel on request, cut out of the overview's drawing; no wind panel without wind
+    r = subprocess.run([*EXE, "plot", str(tmp_path / "paper-slew-50t.csv"), "--plots", "all",
+                        "--out", str(tmp_path / "q")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    panels = ["drive", "boom-head-z", "hook-load", "payload-offset", "swing"]
+    assert files(tmp_path / "q") == sorted(
+        [f"paper-slew-50t-{k}.png" for k in panels] + ["paper-slew-50t.png"])
+    from PIL import Image
+
+    whole = Image.open(tmp_path / "q" / "paper-slew-50t.png").size
+    for k in panels:
+        w, h = Image.open(tmp_path / "q" / f"paper-slew-50t-{k}.png").size
+        assert 100 < h < whole[1] / 2 and 200 < w <= whole[0], (k, w, h, whole)
 
 
 def test_bad_run_settings_are_refused_before_anything_runs(fmus, tmp_path):

@@ -138,7 +138,9 @@ def _run_outcome(a, res, intr, report, out, scenario, resume, text, spec) -> int
         res.data = data
     baseline = None
     note = ""
-    if sc.baseline:
+    if sc.baseline and a.no_baseline:
+        note = "(--no-baseline: the increments over the windless case are not computed)"
+    elif sc.baseline:
         base = run_baseline(spec, hooks=[intr.hook],
                             progress=None if not a.no_progress else False)
         if intr.signal is not None:
@@ -302,6 +304,9 @@ def add_parsers(sub) -> None:
                         "panel as <name>-<panel>.png, 'none' (default: overview)")
     r.add_argument("--no-plots", action="store_true", help="write the CSV only (= --plots none)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--no-baseline", action="store_true",
+                   help="a scenario compared with its windless case (paper-wind-10t): do not "
+                        "run that baseline after the run (its summary rows stay n/a)")
     r.add_argument("--json", action="store_true",
                    help=f"print the run's report and summary as JSON ({RUN_SCHEMA})")
     r.add_argument("--seed", type=int, help="seed of the wind turbulence")
