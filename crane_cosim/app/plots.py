@@ -257,7 +257,10 @@ def _facts(data, sc, peaks) -> str:
         for c, lab in sw:
             v = peaks[c][0] if peaks and c in peaks else float(np.max(np.abs(data[c])))
             vals.append(f"{math.degrees(v):.2f} deg {lab}")
-        out.append("peak swing " + " / ".join(vals))
+        paper = [sc.paper.get(f"peak swing, {lab} plane [deg]", (None,))[0] if sc else None
+                 for _, lab in sw]
+        out.append("peak swing " + " / ".join(vals) + (
+            f" (paper {' / '.join(f'{p:.2f}' for p in paper)})" if None not in paper else ""))
     if "crane.payload.offset" in data:
         out.append(f"largest payload offset {float(np.max(data['crane.payload.offset'])):.2f} m")
     return ";  ".join(out)

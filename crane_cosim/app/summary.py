@@ -224,8 +224,7 @@ def format_summary(sc: Scenario, rows: list[Row], note: str = "",
     tols = sorted({r.tolerance for r in rows if r.verdict is not None})
     if tols:
         out.append(f"  verdict: ok = within {', '.join(f'{100 * t:g}' for t in tols)} % of the "
-                   "paper's model (its own difference from ADAMS: up to 15.2 %, paper "
-                   "Sect. 4.2)")
+                   "paper's model (the paper's model vs ADAMS: up to 15.2 %)")
     if hook:
         out.append(f"  hook load: static {hook['static_N'] / 1e3:.1f} kN (rope tension at the "
                    f"start), peak {hook['peak_N'] / 1e3:.1f} kN at t = "
