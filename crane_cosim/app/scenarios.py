@@ -29,7 +29,9 @@ class Scenario:
     stop_time: float                      # s
     drives: dict = field(default_factory=dict)   # crane input -> profile word (profiles.py)
     slew_end: float = 0.0                 # s, when the slewing has stopped
-    baseline: str | None = None           # scenario the summary compares with (no wind)
+    # the windless case the summary compares with; the summary runs it as this very run with
+    # the wind off (app/summary.py: run_baseline), which for the paper's case is this scenario
+    baseline: str | None = None
     paper: dict = field(default_factory=dict)    # quantity -> (paper model, ADAMS); None: n/a
     driven: str = "crane"                 # the component whose inputs ``drives`` names
     # the crane's drive reaches its command at the end of a step: sample profiles there

@@ -136,13 +136,18 @@ def _run_outcome(a, res, intr, report, out, scenario, resume, text, spec) -> int
         if data is None or not len(data["time"]) or data["time"][0] != res.start_time:
             return 0
         res.data = data
-    baseline = None
+    baseline = base = None
     note = ""
     if sc.baseline and a.no_baseline:
         note = "(--no-baseline: the increments over the windless case are not computed)"
     elif sc.baseline:
-        base = run_baseline(spec, hooks=[intr.hook],
-                            progress=None if not a.no_progress else False)
+        try:
+            base = run_baseline(spec, hooks=[intr.hook],
+                                progress=None if not a.no_progress else False)
+        except (KeyError, ValueError) as e:       # a system without the wind's mean speed
+            base = None
+            note = f"(no windless baseline: {e.args[0] if e.args else e})"
+    if base is not None:
         if intr.signal is not None:
             report["status"] = "interrupted"
             kept = f"; {res.csv} keeps every row of the run" if res.csv else ""
