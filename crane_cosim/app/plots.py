@@ -213,11 +213,11 @@ def plot_results(data: dict, out_dir: Path, name: str, scenario=None, *,
     pixels = np.asarray(canvas.buffer_rgba())
     paths = []
     if which == "all":
+        from matplotlib.transforms import Bbox
+
         renderer = canvas.get_renderer()
         H = pixels.shape[0]
         for key, (ax, extra) in axes.items():
-            from matplotlib.transforms import Bbox
-
             box = Bbox.union([a.get_tightbbox(renderer) for a in (ax, *extra)])
             x0, x1 = max(0, int(box.x0) - 6), min(pixels.shape[1], int(math.ceil(box.x1)) + 6)
             y0, y1 = max(0, int(H - box.y1) - 6), min(H, int(math.ceil(H - box.y0)) + 6)
@@ -231,10 +231,19 @@ def plot_results(data: dict, out_dir: Path, name: str, scenario=None, *,
 
 
 def _write_png(path: Path, rgba: np.ndarray) -> None:
+    """The pixels as a PNG (Pillow, which matplotlib brings), written to a part file and
+    moved into place: a reader never sees a torn picture."""
+    import os
+
     from PIL import Image
 
-    Image.fromarray(np.ascontiguousarray(rgba[..., :3])).save(path, format="PNG",
-                                                              compress_level=3)
+    part = path.with_name(f".{path.name}.part-{os.getpid()}")
+    try:
+        Image.fromarray(np.ascontiguousarray(rgba[..., :3])).save(part, format="PNG",
+                                                                  compress_level=3)
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def _headline(name, sc) -> str:
