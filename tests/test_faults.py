@@ -17,7 +17,7 @@ H = 0.01
 
 def run_csv(fmus, out, *args, name="run"):
     crane_cosim("run", *args, "--ssp", fmus["SSP"], "--out", out, "--name", name,
-                "--no-plots", "--no-progress")
+                "--no-plots", "--no-baseline", "--no-progress")
     return out / f"{name}.csv"
 
 
