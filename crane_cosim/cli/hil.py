@@ -26,7 +26,8 @@ def _cmd_hil(a) -> int:
         latch=a.latch, max_overruns=a.max_overruns, stats_json=a.stats_json, out=a.out,
         ssp=a.ssp, spin=a.spin, output_interval=a.output_interval, status=not a.quiet,
         plot=not a.no_plots, faults=a.faults, checkpoint=a.checkpoint,
-        peers=[p for item in a.peer or [] for p in names(item)], insecure=a.insecure)
+        peers=[p for item in a.peer or [] for p in names(item)], insecure=a.insecure,
+        realtime=_realtime(a))
     if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert):
         raise UsageError("--opcua-rate, --opcua-users and --opcua-cert need --opcua URL")
     if a.opcua is not None:
@@ -63,7 +64,26 @@ def _cmd_controller(a) -> int:
         bench=a.bench, listen=a.listen, commands=names(a.commands) or [],
         states=names(a.states) or [], signal=a.signal, anti_sway=a.anti_sway, gain=a.gain,
         angle_gain=a.angle_gain, filter=a.filter, duration=a.duration,
-        idle_timeout=a.idle_timeout, stats_json=a.stats_json))
+        idle_timeout=a.idle_timeout, stats_json=a.stats_json, realtime=_realtime(a)))
+
+
+def _realtime(a):
+    """``--cpu``, ``--rt-priority``, ``--lock-memory`` (crane_cosim/hil/realtime.py)."""
+    from ..hil.realtime import RealtimeOptions, parse_cpu_list
+
+    return RealtimeOptions(parse_cpu_list(a.cpu) if a.cpu is not None else None,
+                           a.rt_priority, a.lock_memory)
+
+
+def _add_realtime(p, who) -> None:
+    p.add_argument("--cpu", metavar="LIST",
+                   help=f"run the {who} on these CPUs only (affinity), e.g. 1 or 0,2 or 2-3")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="SCHED_FIFO real-time priority N (1-99; needs CAP_SYS_NICE, e.g. root, "
+                        "or ulimit -r >= N; refused otherwise)")
+    p.add_argument("--lock-memory", action="store_true",
+                   help="lock the process's memory in RAM (mlockall; needs CAP_IPC_LOCK or a "
+                        "large enough ulimit -l; refused otherwise)")
 
 
 def add_parsers(sub) -> None:
@@ -98,7 +118,9 @@ def add_parsers(sub) -> None:
                    help="spin (busy-wait) the last part of each wait [s]")
     h.add_argument("--output-interval", type=float, help="CSV interval [s] (default: every "
                    "frame)")
-    h.add_argument("--describe", action="store_true", help="print the UDP layout as JSON")
+    h.add_argument("--describe", action="store_true",
+                   help="print the UDP layout as JSON (every header field's name, type, byte "
+                        "offset and size, each datagram's length, the port and the frame)")
     h.add_argument("--quiet", action="store_true", help="no live status line")
     h.add_argument("--no-plots", action="store_true", help="no lateness histogram PNG")
     h.add_argument("--opcua", metavar="URL",
@@ -122,6 +144,7 @@ def add_parsers(sub) -> None:
                    help="write a checkpoint to FILE on Ctrl-C/SIGTERM and at the end")
     h.add_argument("--resume", metavar="FILE", help="continue from the checkpoint FILE (same "
                    "target, frame, commands, faults)")
+    _add_realtime(h, "bench")
     h.set_defaults(func=_cmd_hil)
     c = sub.add_parser("controller", help="reference controller for the HIL bench")
     c.add_argument("--bench", default=DEFAULT_LISTEN, metavar="HOST:PORT",
@@ -141,4 +164,5 @@ def add_parsers(sub) -> None:
     c.add_argument("--idle-timeout", type=float, default=2.0,
                    help="end after this long [s] without a state datagram")
     c.add_argument("--stats-json", metavar="FILE", help="write the latency as JSON")
+    _add_realtime(c, "controller")
     c.set_defaults(func=_cmd_controller)

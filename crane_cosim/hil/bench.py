@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..app.names import system_name
 from .bridge import (
     BENCH_SIGNALS,
     CommandSource,
@@ -39,6 +40,7 @@ from .bridge import (
     parse_address,
 )
 from .pacer import OverrunLimit, RealTimePacer
+from .realtime import RealtimeOptions
 from .watchdog import Watchdog
 
 __all__ = ["BenchOptions", "run_bench", "describe_bench", "DEFAULT_COMMANDS",
@@ -81,6 +83,10 @@ class BenchOptions:
     faults: str | None = None              # fault schedule (TOML)
     checkpoint: str | None = None          # write a checkpoint here on Ctrl-C/SIGTERM/end
     resume: object = None                  # a crane_cosim.app.checkpoint.Resume
+    realtime: object = None                # a .realtime.RealtimeOptions (--cpu, ...)
+
+#: the version of the statistics JSON's layout (``--stats-json``; keys only ever added)
+STATS_SCHEMA = 2
 
 
 def signal_table(system) -> tuple[dict, set]:
@@ -99,6 +105,26 @@ def signal_table(system) -> tuple[dict, set]:
     for n, (unit, desc) in BENCH_SIGNALS.items():
         table[n] = ("bench", unit, desc, 0.0)
     return table, system.connected_inputs()
+
+
+def bench_names(table, connected, components, names) -> dict:
+    """``{name: the system's name}`` of the signal names of a command or state list, by
+    :func:`crane_cosim.app.names.system_name` (the mapping ``crane-cosim run`` uses): in a
+    one-component system (CraneWindOne.ssp) ``crane.slew.rate.cmd`` is
+    ``cranewind.crane.slew.rate.cmd``. The bench's own signals and fault flags are the
+    bench's. Each name mapped joins ``table`` (and ``connected``) under the name given, so
+    the lists, the wire layout, OPC UA and the CSV keep the names asked by: a controller
+    cannot tell the two systems apart."""
+    comps = list(components)
+    mapped = {}
+    for n in names:
+        full = n if n in table else system_name(n, comps)
+        mapped[n] = full
+        if full != n and full in table:
+            table[n] = table[full]
+            if full in connected:
+                connected.add(n)
+    return mapped
 
 
 def command_ranges(system, commands) -> list[tuple[float, float]]:
@@ -164,13 +190,25 @@ def _ssp(opts):
 
 
 def describe_bench(opts: BenchOptions) -> dict:
+    """The wire layout (:func:`~.bridge.describe`) of the bench ``opts`` would run, with the
+    address, port and frame in force and the system's names of the signals."""
     from ..engine.system import load_system
 
-    system = load_system(_ssp(opts))
+    ssp = _ssp(opts)
+    system = load_system(ssp)
     try:
         table, connected = signal_table(system)
+        mapped = bench_names(table, connected, system.components,
+                             [*opts.commands, *opts.states])
         check_lists(opts.commands, opts.states, table, connected)
-        return describe(opts.commands, opts.states, table)
+        host, port = parse_address(opts.listen, "--listen")
+        return describe(
+            opts.commands, opts.states, table, listen=opts.listen, host=host, port=port,
+            send=opts.send, frame_s=opts.frame, factor=opts.factor,
+            frame_wall_s=opts.frame / opts.factor,
+            state_datagrams_per_s=opts.factor / opts.frame, ssp=str(ssp),
+            components=list(system.components),
+            system_names={n: m for n, m in mapped.items() if m != n})
     finally:
         system.close()
 
@@ -234,6 +272,9 @@ class _Bench:
     stop: object = None              # stop(): True when the run should end
     out: object = None
     err: object = None
+    started: str = ""                # ISO time run_bench began
+    realtime: dict = field(default_factory=dict)   # .realtime.in_force() after apply
+    ssp: str = ""
 
 
 def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
@@ -241,9 +282,11 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
     ``stop()``: True when the run should end (Ctrl-C). ValueError/KeyError/OSError: bad
     usage (the CLI's exit 2)."""
     from ..engine.system import load_system
+    from .realtime import apply, iso_now
 
     out = out or sys.stdout
     err = err or sys.stderr
+    started = iso_now()
     _valid_options(opts)
     if opts.opcua is not None:                # decided before anything binds
         from .opcua import check_security, require_asyncua
@@ -255,16 +298,20 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
         from ..faults import load_schedule
 
         schedule = load_schedule(opts.faults)
+    # affinity, SCHED_FIFO, mlockall: refused (one line) before anything binds or loads
+    realtime = apply(opts.realtime or RealtimeOptions())
     sock = _bind(opts.listen, "--listen")
     try:
         dest = None if opts.send == "auto" else parse_address(opts.send, "--send")
-        system = load_system(_ssp(opts))
+        ssp = _ssp(opts)
+        system = load_system(ssp)
         try:
             b = _wire(opts, system, schedule, sock, dest, out)
         except BaseException:
             system.close()
             raise
         b.stop, b.out, b.err = stop, out, err
+        b.started, b.realtime, b.ssp = started, realtime, str(ssp)
         with b.wiring:
             return _serve(b)
     finally:
@@ -279,6 +326,7 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
 
     table, connected = signal_table(system)
     faults = _faults(schedule, table, connected) if schedule is not None else None
+    mapped = bench_names(table, connected, system.components, [*opts.commands, *opts.states])
     check_lists(opts.commands, opts.states, table, connected)
     pset, record = _target(system, opts.target)
     n_every = 1
@@ -295,7 +343,8 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
     try:
         source = CommandSource(sock, opts.commands, [table[n][3] for n in opts.commands],
                                session_timeout=opts.command_timeout, peers=Peers(opts.peers),
-                               ranges=command_ranges(system, opts.commands))
+                               ranges=command_ranges(system, [mapped[n] for n in opts.commands]),
+                               inputs=[mapped[n] for n in opts.commands])
         wd = Watchdog(source, opts.command_timeout, opts.latch)
         status = {"bench.status": 0.0}
         flags = faults["flags"] if faults else {}
@@ -312,18 +361,21 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
                 return flags[name](now["t"])
             return float(source.seq)
 
-        sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags)
+        sender = StateSender(sock, dest, opts.states, source, bench_value, pacer, local=flags,
+                             system_names=mapped)
         if faults:
             source.drop = _dropper(faults["drops"]["commands"], opts.frame)
             sender.drop = _dropper(faults["drops"]["states"], opts.frame)
         b = _Bench(opts, sock, dest, pacer, source, wd, sender, status, faults)
         cols = list(record) + [c for c in opts.commands if c not in record]
+        any_column = system_name(record[0], system.components)   # the system's name
         # the CSV: the recorded columns, the bench signals, the fault flags, the wall clock
         extra = [(n, (lambda t, n=n: bench_value(n))) for n in [*BENCH_SIGNALS, *flags]]
         extra.append(("wall_clock", lambda t: pacer.last_start_wall_ns * 1e-9))
         observers = []
         if opts.opcua is not None:
             b.server = _opcua_server(opts, table, bench_value, flags, out)
+            b.server.publisher.columns = [mapped.get(n, n) for n in b.server.publisher.columns]
             # a write out of range: BadOutOfRange, as a datagram's drop
             b.server.ranges = dict(zip(opts.commands, source.ranges))
             observers.append((b.server.publisher, b.server.publisher.columns, 1))
@@ -332,8 +384,8 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
                                         extra_columns=extra, progress=False),
                         Attachments(
             manipulators=[source, wd, *(faults["manipulators"] if faults else [])],
-            first_observers=[(_Clock(now), [record[0]], 1),
-                             (sender, sender.columns or [record[0]], 1)],  # (bench only: any)
+            first_observers=[(_Clock(now), [any_column], 1),
+                             (sender, sender.columns or [any_column], 1)],  # (bench only)
             observers=observers, clock=pacer,
             checkpoint=Checkpointer(opts.checkpoint) if opts.checkpoint else None,
             resume=opts.resume,
@@ -533,7 +585,13 @@ def _loop(b: _Bench) -> int:
         gc.unfreeze()
     wall_s = time.perf_counter() - t_wall
     ex.close()                               # the CSV moves into place
+    from .realtime import host, iso_now
+
     stats = {
+        "schema": STATS_SCHEMA, "started": b.started, "ended": iso_now(), "host": host(),
+        "options": options_in_force(opts), "realtime": b.realtime,
+        "system": {"ssp": b.ssp,
+                   "components": list(ex.slaves)},
         "frame_s": opts.frame, "factor": opts.factor, "frames": pacer.frames,
         "sim_time_s": ex.time, "wall_time_s": wall_s,
         "achieved_factor": pacer.achieved_factor(),
@@ -577,25 +635,121 @@ def _loop(b: _Bench) -> int:
     return rc
 
 
+def _jsonable(v):
+    """An option's value as JSON: primitives and lists as they are, a path as text, an
+    object (OPC UA, real-time, resume) as its public primitive attributes (never a users
+    table or a secret)."""
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, Path):
+        return str(v)
+    if hasattr(v, "as_dict"):
+        return v.as_dict()
+    attrs = {k: getattr(v, k) for k in dir(v) if not k.startswith("_")
+             and k not in ("users", "checkpoint", "password")}
+    return {k: _jsonable(x) for k, x in attrs.items()
+            if x is None or isinstance(x, (bool, int, float, str, Path))}
+
+
+def options_in_force(opts: BenchOptions) -> dict:
+    """Every :class:`BenchOptions` field of this run, as JSON."""
+    import dataclasses
+
+    return {f.name: _jsonable(getattr(opts, f.name)) for f in dataclasses.fields(opts)}
+
+
 def _plot_lateness(pacer, path, opts):
+    """The lateness figure: lateness (and compute time) over the run with the deadline,
+    the histogram and the CDF of the frame starts' lateness."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     h = pacer.lateness
-    edges = h.edges_us()
-    top = max(i for i, c in enumerate(h.counts) if c) if h.n else 0
-    xs = [0.0] + edges[:top + 1]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.stairs(h.counts[:top + 1], xs, fill=True)
-    ax.set_yscale("log")
-    ax.set_xlabel("lateness of the frame start [us]")
-    ax.set_ylabel("frames")
     s = h.summary()
-    ax.set_title(f"frame {opts.frame * 1e3:g} ms, factor {opts.factor:g}: p50 "
-                 f"{s['p50_us']:.0f}, p99 {s['p99_us']:.0f}, max {s['max_us']:.0f} us; "
-                 f"overruns {pacer.overruns}", fontsize=9)
+    period_us = opts.frame / opts.factor * 1e6          # a frame of wall-clock time
+    floor = 1.0                                          # us: log axes start here
+    fig = plt.figure(figsize=(11, 7.5))
+    grid = fig.add_gridspec(2, 2, height_ratios=(1.1, 1))
+    ax_t = fig.add_subplot(grid[0, :])
+    ax_h = fig.add_subplot(grid[1, 0])
+    ax_c = fig.add_subplot(grid[1, 1])
+    # over time: per bin the largest (and the mean) lateness, the largest compute time
+    wall = opts.frame / opts.factor
+    for series, what in ((pacer.lateness_series, "lateness"),
+                         (pacer.compute_series, "compute time")):
+        bins = series.bins()
+        if not bins:
+            continue
+        x = [(first + n / 2) * wall for first, n, _m, _a in bins]
+        w = bins[0][1]
+        span = f"{w} frame{'s' if w > 1 else ''}" if w * wall < 1 else f"{w * wall:.3g} s"
+        top_ = [max(m, floor) for _f, _n, m, _a in bins]
+        mean = [max(a, floor) for _f, _n, _m, a in bins]
+        if what == "lateness":
+            ax_t.fill_between(x, floor, top_, step="mid", color="C0", alpha=0.45, lw=0,
+                              label=f"lateness, max per {span}")
+            ax_t.plot(x, mean, color="C0", lw=0.8, drawstyle="steps-mid",
+                      label=f"lateness, mean per {span}")
+        else:
+            ax_t.plot(x, top_, color="0.35", lw=0.7, drawstyle="steps-mid",
+                      label=f"compute time, max per {span}")
+    ax_t.axhline(period_us, color="C3", ls="--", lw=1.2,
+                 label=f"deadline: one frame, {period_us:.0f} us")
+    ax_t.set_yscale("log")
+    peak = max([period_us, s["max_us"], pacer.compute.max_ns * 1e-3])
+    ax_t.set_ylim(floor * 0.8, peak * 40)                 # room for the legend above
+    ax_t.set_xlabel("wall-clock time since the first frame [s]")
+    ax_t.set_ylabel("[us]")
+    ax_t.legend(fontsize=8, loc="upper right", ncol=2)
+    ax_t.grid(True, which="major", alpha=0.3)
+    # histogram (counts per bucket, the buckets' widths as they are: 1 us below 1 ms ...)
+    top = max(i for i, c in enumerate(h.counts) if c) if h.n else 0
+    edges = [0.0] + h.edges_us()[:top + 1]
+    counts = h.counts[:top + 1]
+    lo_edges = [max(e, floor) for e in edges]
+    ax_h.stairs(counts, lo_edges, fill=True, color="C0", alpha=0.35)
+    ax_h.stairs(counts, lo_edges, color="C0", lw=1.2)
+    ax_h.axvline(period_us, color="C3", ls="--", lw=1.2, label="deadline")
+    ax_h.set_xscale("log")
+    ax_h.set_yscale("log")
+    ax_h.set_xlabel("lateness of the frame start [us]")
+    ax_h.set_ylabel("frames per bucket")
+    ax_h.legend(fontsize=8)
+    ax_h.grid(True, alpha=0.3)
+    # CDF: the fraction of frames that started no later than x (logit: the tail shows)
+    acc, xs, fs = 0, [], []
+    for i, c in enumerate(counts):
+        acc += c
+        if c:
+            xs.append(max(edges[i + 1], floor))
+            fs.append(acc / h.n)
+    if xs:
+        keep = [(x, f) for x, f in zip(xs, fs) if f < 1.0]
+        n = h.n
+        if keep:
+            ax_c.step([x for x, _ in keep], [f for _, f in keep], where="post", color="C0",
+                      lw=1.4, label="fraction of frames <= x")
+        ax_c.set_yscale("logit")
+        ax_c.set_ylim(min(0.5 / n, 0.01) if n > 1 else 0.01, 1 - 0.5 / n if n > 1 else 0.99)
+        for p, key in ((50, "p50_us"), (99, "p99_us"), (99.9, "p99.9_us")):
+            if p / 100 < 1 - 0.5 / n:
+                ax_c.plot([max(s[key], floor)], [p / 100], "o", color="C1", ms=4)
+                ax_c.annotate(f" p{p:g} {s[key]:.0f} us", (max(s[key], floor), p / 100),
+                              fontsize=8, va="center")
+    ax_c.axvline(period_us, color="C3", ls="--", lw=1.2, label="deadline")
+    ax_c.set_xscale("log")
+    ax_c.set_xlabel("lateness of the frame start [us]")
+    ax_c.set_ylabel("CDF")
+    ax_c.legend(fontsize=8, loc="lower right")
+    ax_c.grid(True, which="major", alpha=0.3)
+    fig.suptitle(f"crane-cosim hil: {pacer.frames} frames of {opts.frame * 1e3:g} ms, factor "
+                 f"{opts.factor:g}; lateness p50 {s['p50_us']:.0f}, p99 {s['p99_us']:.0f}, "
+                 f"p99.9 {s['p99.9_us']:.0f}, max {s['max_us']:.0f} us; overruns "
+                 f"{pacer.overruns}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -1,7 +1,8 @@
 """The UDP signal bridge: the wire format (all of it in this module), the command source
 and the state sender.
 
-Wire format, little-endian, version 1 (``crane-cosim hil --describe`` prints it as JSON):
+Wire format, little-endian, version 1 (``crane-cosim hil --describe`` prints it as JSON,
+every header field with its name, type, byte offset and size, each datagram's length):
 
 * **command** datagram (controller -> bench): header ``<4sHHQ`` = magic ``b"CCMD"``,
   version 1, ``n`` (number of values), sequence number; then ``n`` float64 in the order of
@@ -48,17 +49,33 @@ import struct
 import time
 from typing import Sequence
 
-__all__ = ["CMD_FORMAT", "CMD_MAGIC", "STATE_FORMAT", "STATE_MAGIC", "VERSION", "BadDatagram",
+__all__ = ["CMD_FORMAT", "CMD_HEADER", "CMD_MAGIC", "STATE_FORMAT", "STATE_HEADER",
+           "STATE_MAGIC", "VERSION", "BadDatagram",
            "pack_command", "unpack_command", "pack_state_datagram", "unpack_state_datagram",
            "describe",
            "BENCH_SIGNALS", "DROP_REASONS", "CommandSource", "StateSender", "parse_address",
            "Sessions", "Peers", "is_loopback_address"]
 
 VERSION = 1
-CMD_FORMAT = "<4sHHQ"
 CMD_MAGIC = b"CCMD"
-STATE_FORMAT = "<4sHHQqd"
 STATE_MAGIC = b"CSTA"
+#: the headers' fields in order: (name, struct code, type, description); the formats, the
+#: offsets and :func:`describe` are derived from these
+CMD_HEADER = (
+    ("magic", "4s", "char[4]", 'ASCII "CCMD"'),
+    ("version", "H", "uint16", "wire format version, 1"),
+    ("count", "H", "uint16", "number n of float64 values after the header"),
+    ("seq", "Q", "uint64", "sequence number (per sender, counting up; RFC 1982 wrap)"))
+STATE_HEADER = (
+    ("magic", "4s", "char[4]", 'ASCII "CSTA"'),
+    ("version", "H", "uint16", "wire format version, 1"),
+    ("count", "H", "uint16", "number m of float64 values after the header"),
+    ("frame", "Q", "uint64", "frame number k (0: the initial state)"),
+    ("wall_ns", "q", "int64", "wall-clock time of the start of the frame that computed "
+                              "it, ns since the Unix epoch"),
+    ("time", "d", "float64", "simulation time t_k = t0 + k h [s]"))
+CMD_FORMAT = "<" + "".join(f[1] for f in CMD_HEADER)        # "<4sHHQ"
+STATE_FORMAT = "<" + "".join(f[1] for f in STATE_HEADER)    # "<4sHHQqd"
 _CMD = struct.Struct(CMD_FORMAT)
 _STATE = struct.Struct(STATE_FORMAT)
 DROP_REASONS = ("short", "magic", "version", "count", "length", "nonfinite", "range",
@@ -129,15 +146,34 @@ def unpack_state_datagram(data: bytes, m: int | None = None):
     return frame, wall_ns, t, struct.unpack_from(f"<{count}d", data, _STATE.size)
 
 
-def describe(commands: Sequence[str], states: Sequence[str], signals: dict) -> dict:
-    """The layout as a JSON-able dict; ``signals``: name -> (causality, unit, description)."""
-    def sig(names):
-        return [{"name": n, "unit": signals[n][1], "description": signals[n][2]}
-                for n in names]
-    return {"command": {"format": CMD_FORMAT, "magic": CMD_MAGIC.decode(), "version": VERSION,
-                        "signals": sig(commands)},
-            "state": {"format": STATE_FORMAT, "magic": STATE_MAGIC.decode(),
-                      "version": VERSION, "signals": sig(states)}}
+def _fields(header) -> list[dict]:
+    """The header's fields with their byte offsets and sizes (struct's, little-endian)."""
+    out = []
+    for i, (name, code, typ, desc) in enumerate(header):
+        offset = struct.calcsize("<" + "".join(f[1] for f in header[:i]))
+        out.append({"name": name, "type": typ, "offset": offset,
+                    "size": struct.calcsize("<" + code), "description": desc})
+    return out
+
+
+def describe(commands: Sequence[str], states: Sequence[str], signals: dict,
+             **in_force) -> dict:
+    """The layout as a JSON-able dict; ``signals``: name -> (causality, unit, description).
+    Per datagram: the struct format, magic and version; every header field with its name,
+    type, byte offset and size (``header``); ``header_size``; the signals, each a float64
+    with its byte offset; the total ``length`` in bytes. ``in_force`` (e.g. the port and
+    the frame) is added at the top."""
+    def datagram(header, magic, names):
+        size = struct.calcsize("<" + "".join(f[1] for f in header))
+        sig = [{"name": n, "unit": signals[n][1], "description": signals[n][2],
+                "type": "float64", "offset": size + 8 * i, "size": 8}
+               for i, n in enumerate(names)]
+        return {"format": "<" + "".join(f[1] for f in header), "magic": magic.decode(),
+                "version": VERSION, "signals": sig, "byte_order": "little",
+                "header": _fields(header), "header_size": size,
+                "length": size + 8 * len(names)}
+    return {"command": datagram(CMD_HEADER, CMD_MAGIC, commands),
+            "state": datagram(STATE_HEADER, STATE_MAGIC, states), **in_force}
 
 
 def parse_address(text: str, what: str) -> tuple[str, int]:
@@ -247,13 +283,15 @@ class CommandSource:
 
     def __init__(self, sock: socket.socket, names: Sequence[str], initial: Sequence[float],
                  session_timeout: float = math.inf, peers: Peers | None = None,
-                 ranges: Sequence[tuple[float, float]] | None = None):
+                 ranges: Sequence[tuple[float, float]] | None = None,
+                 inputs: Sequence[str] | None = None):
         from ..engine.execution import split_name
 
         self.sock = sock
         sock.setblocking(False)
         self.names = list(names)
-        self._pairs = [split_name(n) for n in self.names]
+        #: the system's ``component.variable`` of each name (default: the names themselves)
+        self._pairs = [split_name(n) for n in (self.names if inputs is None else inputs)]
         self.n = len(self.names)
         self.current = [float(v) for v in initial]
         self.seq = 0                      # last applied sequence number (0: none yet)
@@ -355,16 +393,18 @@ class StateSender:
     None for ``auto``: the sender of the last valid command, nothing before one).
 
     ``names`` is the user's state list; ``columns`` the FMU variables among them (what the
-    execution samples); ``bench`` gives the bench signals' values (a callable of the name).
+    execution samples: ``system_names`` maps a name to the system's, default itself);
+    ``bench`` gives the bench signals' values (a callable of the name).
     """
 
     def __init__(self, sock: socket.socket, dest, names: Sequence[str], source: CommandSource,
-                 bench, pacer, local=()):
+                 bench, pacer, local=(), system_names=None):
         self.sock = sock
         self.dest = dest
         self.names = list(names)
         local = set(BENCH_SIGNALS) | set(local)   # names ``bench`` gives (e.g. fault flags)
-        self.columns = [n for n in self.names if n not in local]
+        full = system_names or {}
+        self.columns = [full.get(n, n) for n in self.names if n not in local]
         self._fmu_idx = [i for i, n in enumerate(self.names) if n not in local]
         self._bench_idx = [(i, n) for i, n in enumerate(self.names) if n in local]
         self.drop = None                      # drop(t) True: this frame's datagram is lost

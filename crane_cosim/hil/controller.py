@@ -69,6 +69,7 @@ class ControllerOptions:
     duration: float | None = None         # simulated seconds; None: while states come
     idle_timeout: float = 2.0             # s wall without a state: the bench is gone
     stats_json: str | None = None
+    realtime: object = None               # a .realtime.RealtimeOptions (--cpu, ...)
 
 
 class AntiSway:
@@ -111,6 +112,10 @@ def run_controller(opts: ControllerOptions, out=None, err=None) -> int:
     if "crane.slew.rate.cmd" not in commands:
         raise ValueError("--commands must include crane.slew.rate.cmd")
     law = AntiSway(opts.signal, opts.anti_sway, opts.gain, opts.angle_gain, opts.filter)
+    from .realtime import RealtimeOptions, apply, iso_now
+
+    started = iso_now()
+    realtime = apply(opts.realtime or RealtimeOptions())   # refused before anything binds
     i_alpha, i_px, i_py = (states.index(n) for n in need)
     i_seq = states.index("bench.command.seq") if "bench.command.seq" in states else None
     i_status = states.index("bench.status") if "bench.status" in states else None
@@ -123,13 +128,13 @@ def run_controller(opts: ControllerOptions, out=None, err=None) -> int:
         except OSError as e:
             raise ValueError(f"--listen {opts.listen}: cannot bind ({e.strerror})") from None
         return _loop(opts, sock, bench, law, commands, states, i_alpha, i_px, i_py, i_seq,
-                     i_status, i_slew, out, err)
+                     i_status, i_slew, out, err, {"started": started, "realtime": realtime})
     finally:
         sock.close()
 
 
 def _loop(opts, sock, bench, law, commands, states, i_alpha, i_px, i_py, i_seq, i_status,
-          i_slew, out, err) -> int:
+          i_slew, out, err, info=None) -> int:
     m = len(states)
     values = [0.0] * len(commands)
     seq = 0
@@ -230,7 +235,18 @@ def _loop(opts, sock, bench, law, commands, states, i_alpha, i_px, i_py, i_seq, 
           f"{s['p99_us']:.0f}/{s['p99.9_us']:.0f}/{s['max_us']:.0f} us over {s['count']} "
           f"commands", file=out, flush=True)
     if opts.stats_json:
+        from .realtime import host, iso_now
+
+        info = info or {}
         with open(opts.stats_json, "w") as f:
-            json.dump({"states": n_states, "commands": seq, "latency": s, "reason": reason,
+            json.dump({"schema": 2, "started": info.get("started"), "ended": iso_now(),
+                       "host": host(), "realtime": info.get("realtime"),
+                       "options": {"bench": opts.bench, "listen": opts.listen,
+                                   "commands": commands, "states": states,
+                                   "signal": opts.signal, "anti_sway": opts.anti_sway,
+                                   "gain": opts.gain, "angle_gain": opts.angle_gain,
+                                   "filter": opts.filter, "duration": opts.duration,
+                                   "idle_timeout": opts.idle_timeout},
+                       "states": n_states, "commands": seq, "latency": s, "reason": reason,
                        "exit": rc}, f, indent=1)
     return rc

@@ -16,8 +16,8 @@ can start in the middle of a frame. The pacer collects the youngest generations 
 the idle part of a wait, when at least ``gc_slack`` seconds remain before the deadline (and
 after a wait that had none left for a long while, after the frame anyway) -- so a collection
 never makes a frame late and nothing accumulates. Per-frame lateness (start minus deadline)
-and compute time (one frame's start to the next wait) go to fixed-size histograms
-(:mod:`.stats`).
+and compute time (one frame's start to the next wait) go to fixed-size histograms and
+time series (:mod:`.stats`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from __future__ import annotations
 import gc
 import time
 
-from .stats import Histogram
+from .stats import Histogram, Series
 
 __all__ = ["RealTimePacer", "OverrunLimit"]
 
@@ -49,6 +49,8 @@ class RealTimePacer:
         self.lateness = Histogram()
         self.compute = Histogram()
         self.window = Histogram()             # lateness since the last status line
+        self.lateness_series = Series(512)    # over time, for the lateness figure
+        self.compute_series = Series(512)
         self.overruns = 0
         self.consecutive = 0
         self.gc_runs = 0
@@ -74,6 +76,7 @@ class RealTimePacer:
             self.first_k = k
         else:
             self.compute.add(now - self.last_start_ns)
+            self.compute_series.add(now - self.last_start_ns)
         deadline = self.t0_ns + k * self.period_ns
         remaining = deadline - now
         if remaining < 0 and self.frames:
@@ -105,6 +108,7 @@ class RealTimePacer:
                 break
         late = now - deadline
         self.lateness.add(late)
+        self.lateness_series.add(late)
         self.window.add(late)
         self.frames += 1
         self.last_start_ns = now
