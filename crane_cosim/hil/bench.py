@@ -273,7 +273,7 @@ class _Bench:
     out: object = None
     err: object = None
     started: str = ""                # ISO time run_bench began
-    realtime: dict = field(default_factory=dict)   # .realtime.in_force() after apply
+    realtime: dict = field(default_factory=dict)   # .realtime.in_force() in the loop
     ssp: str = ""
 
 
@@ -282,7 +282,7 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
     ``stop()``: True when the run should end (Ctrl-C). ValueError/KeyError/OSError: bad
     usage (the CLI's exit 2)."""
     from ..engine.system import load_system
-    from .realtime import apply, iso_now
+    from .realtime import iso_now, prepare
 
     out = out or sys.stdout
     err = err or sys.stderr
@@ -299,7 +299,8 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
 
         schedule = load_schedule(opts.faults)
     # affinity, SCHED_FIFO, mlockall: refused (one line) before anything binds or loads
-    realtime = apply(opts.realtime or RealtimeOptions())
+    opts.realtime = opts.realtime or RealtimeOptions()
+    prepare(opts.realtime)
     sock = _bind(opts.listen, "--listen")
     try:
         dest = None if opts.send == "auto" else parse_address(opts.send, "--send")
@@ -311,7 +312,7 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
             system.close()
             raise
         b.stop, b.out, b.err = stop, out, err
-        b.started, b.realtime, b.ssp = started, realtime, str(ssp)
+        b.started, b.ssp = started, str(ssp)
         with b.wiring:
             return _serve(b)
     finally:
@@ -516,6 +517,7 @@ class _Publisher:
 
 def _loop(b: _Bench) -> int:
     from ..engine.slaves import SlaveError
+    from . import realtime
 
     ex, opts, sock, dest, pacer = b.wiring.execution, b.opts, b.sock, b.dest, b.pacer
     source, wd, status, sender, server = b.source, b.watchdog, b.status, b.sender, b.server
@@ -551,6 +553,7 @@ def _loop(b: _Bench) -> int:
         return not (stop is not None and stop())
 
     ex.add_step_hook(status_line)
+    b.realtime = realtime.in_force(opts.realtime)
     rc = 0
     message = None
     gc_was = gc.isenabled()
@@ -563,6 +566,8 @@ def _loop(b: _Bench) -> int:
         gc.collect()
         gc.freeze()
         gc.disable()
+        realtime.enter(opts.realtime)             # SCHED_FIFO from the first frame on
+        b.realtime = realtime.in_force(opts.realtime)
         ex.simulate_until(t_end)
         if ckpt is not None:
             ckpt.final(ex)
@@ -580,6 +585,7 @@ def _loop(b: _Bench) -> int:
         message = f"STOPPED at t = {ex.time:.6g} s: {e} (--max-overruns {opts.max_overruns})"
         rc = 1
     finally:
+        realtime.leave(opts.realtime)             # the report and the plot: normal class
         if gc_was:
             gc.enable()
         gc.unfreeze()
@@ -711,13 +717,16 @@ def _plot_lateness(pacer, path, opts):
     edges = [0.0] + h.edges_us()[:top + 1]
     counts = h.counts[:top + 1]
     lo_edges = [max(e, floor) for e in edges]
-    ax_h.stairs(counts, lo_edges, fill=True, color="C0", alpha=0.35)
-    ax_h.stairs(counts, lo_edges, color="C0", lw=1.2)
+    ax_h.stairs(counts, lo_edges, fill=True, color="C0", alpha=0.35, baseline=0.5)
+    ax_h.stairs(counts, lo_edges, color="C0", lw=1.2, baseline=0.5)
     ax_h.axvline(period_us, color="C3", ls="--", lw=1.2, label="deadline")
     ax_h.set_xscale("log")
-    ax_h.set_yscale("log")
+    if h.n:
+        ax_h.set_yscale("log")
+        ax_h.set_ylim(0.7, max(counts) * 2)
     ax_h.set_xlabel("lateness of the frame start [us]")
-    ax_h.set_ylabel("frames per bucket")
+    ax_h.set_ylabel("frames per bucket (1 us wide below 1 ms, 10 us below 10 ms)",
+                    fontsize=8)
     ax_h.legend(fontsize=8)
     ax_h.grid(True, alpha=0.3)
     # CDF: the fraction of frames that started no later than x (logit: the tail shows)

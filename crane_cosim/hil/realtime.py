@@ -3,10 +3,14 @@
 RAM (``--lock-memory``), for ``crane-cosim hil`` and ``crane-cosim controller``; and what
 was in force, for the statistics JSON.
 
-:func:`apply` sets them on every thread of the process (those started later inherit them
-from the thread that starts them) before anything binds or loads, and refuses what the
-system does not permit with one line (:class:`ValueError`: the CLI's exit status 2) --
-never a silent run without what was asked for:
+:func:`prepare` checks all three before anything binds or loads, sets the affinity and
+the memory lock on every thread of the process (threads started later inherit them from
+the thread that starts them) and probes SCHED_FIFO; :func:`enter` sets SCHED_FIFO on every
+thread when the real-time part begins (the bench: after initialisation, right before the
+first frame; the controller: at once), :func:`leave` resets it after (the report and the
+plot run in the normal class). What the system does not permit is refused with one line
+(:class:`ValueError`: the CLI's exit status 2) -- never a silent run without what was asked
+for:
 
 * ``--cpu``: ``os.sched_setaffinity``; a CPU that is not available to the process (not
   online, outside its cgroup's cpuset or the inherited affinity) is refused.
@@ -31,7 +35,8 @@ import os
 import platform
 import sys
 
-__all__ = ["RealtimeOptions", "parse_cpu_list", "apply", "in_force", "host", "iso_now"]
+__all__ = ["RealtimeOptions", "parse_cpu_list", "prepare", "enter", "leave", "apply",
+           "in_force", "host", "iso_now"]
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
@@ -105,11 +110,16 @@ def _check(opts: RealtimeOptions) -> None:
             raise ValueError(f"--rt-priority {n!r}: must be an integer {lo}..{hi}")
 
 
-def apply(opts: RealtimeOptions) -> dict:
-    """Apply ``opts`` to every thread of the process; ValueError (one line) for what is not
-    permitted or not possible (what was applied before the refusal stays: the process is
-    about to exit). Returns :func:`in_force`."""
+def prepare(opts: RealtimeOptions) -> None:
+    """What is checked and set before anything binds or loads: the options' values, the
+    permission for SCHED_FIFO (set and at once reset, so set-up and initialisation run in
+    the normal class), the locked memory and the affinity of every thread. ValueError (one
+    line) for what is not permitted or not possible (what was set before the refusal stays:
+    the process is about to exit)."""
     _check(opts)
+    if opts.rt_priority is not None:
+        _set_policy(opts.rt_priority, [0])           # the probe: refused here, or ...
+        _set_policy(None, [0])                       # ... back to SCHED_OTHER until enter()
     if opts.lock_memory:
         _mlockall()
     if opts.cpu is not None:
@@ -121,22 +131,43 @@ def apply(opts: RealtimeOptions) -> dict:
             except OSError as e:
                 raise ValueError(f"--cpu {','.join(map(str, opts.cpu))}: cannot set the CPU "
                                  f"affinity ({e.strerror})") from None
+
+
+def enter(opts: RealtimeOptions) -> None:
+    """SCHED_FIFO at ``opts.rt_priority`` for every thread of the process (nothing without
+    ``--rt-priority``): the real-time part begins."""
     if opts.rt_priority is not None:
-        n = opts.rt_priority
-        for tid in _tasks():
-            try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(n))
-            except ProcessLookupError:
-                continue
-            except PermissionError:
-                raise ValueError(
-                    f"--rt-priority {n}: SCHED_FIFO not permitted (needs CAP_SYS_NICE, "
-                    f"e.g. root, or `ulimit -r` >= {n}; it is "
-                    f"{_rlimit('RLIMIT_RTPRIO')})") from None
-            except OSError as e:
-                raise ValueError(f"--rt-priority {n}: cannot set SCHED_FIFO "
-                                 f"({e.strerror})") from None
+        _set_policy(opts.rt_priority, _tasks())
+
+
+def leave(opts: RealtimeOptions) -> None:
+    """Back to SCHED_OTHER after the real-time part (the report, the plot)."""
+    if opts.rt_priority is not None:
+        _set_policy(None, _tasks())
+
+
+def apply(opts: RealtimeOptions) -> dict:
+    """:func:`prepare` and :func:`enter` at once (the controller); :func:`in_force`."""
+    prepare(opts)
+    enter(opts)
     return in_force(opts)
+
+
+def _set_policy(n, tids) -> None:
+    """SCHED_FIFO at priority ``n`` (None: SCHED_OTHER) for the threads ``tids``."""
+    policy, param = (os.SCHED_OTHER, 0) if n is None else (os.SCHED_FIFO, n)
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(param))
+        except ProcessLookupError:
+            continue
+        except PermissionError:
+            raise ValueError(
+                f"--rt-priority {n}: SCHED_FIFO not permitted (needs CAP_SYS_NICE, e.g. "
+                f"root, or `ulimit -r` >= {n}; it is {_rlimit('RLIMIT_RTPRIO')})") from None
+        except OSError as e:
+            raise ValueError(f"--rt-priority {n}: cannot set SCHED_FIFO "
+                             f"({e.strerror})") from None
 
 
 def _rlimit(name) -> str:
