@@ -10,7 +10,14 @@ With ``--opcua`` it also runs the bench at a 10 ms frame with an OPC UA server t
 14): without a client, and with an asyncua client (in another process) subscribed to every
 state at 50 ms, and prints the lateness of both beside the run without a server.
 
+With ``--bench-args`` / ``--controller-args`` the bench's and the controller's processes get
+extra options (issue 27: ``--cpu``, ``--rt-priority``, ``--lock-memory``; what was in force
+is printed from their statistics files); ``--ssp`` picks the system (CraneWindOne.ssp: the
+one-FMU system); ``--no-libcosim`` skips libcosim's run.
+
     python bench/hil.py [--seconds 60] [--frames 0.01,0.001] [--opcua] [--only-opcua]
+                        [--ssp SSP] [--bench-args "--cpu 1 --rt-priority 50"]
+                        [--controller-args "--cpu 0 --rt-priority 40"] [--no-libcosim]
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -32,20 +40,20 @@ STATES = ("crane.slew.angle,crane.slew.rate,crane.payload.pos.x,crane.payload.po
           "crane.payload.swing.y,bench.watchdog,bench.status,bench.command.seq")
 
 
-def ours(ssp, frame, seconds, out):
+def ours(ssp, frame, seconds, out, bench_args=(), controller_args=()):
     port = free_port()
     cj, bj = out / f"ctl-{frame}.json", out / f"bench-{frame}.json"
     ctl = subprocess.Popen([*EXE, "controller", "--bench", f"127.0.0.1:{port}", "--anti-sway",
                             "--states", STATES, "--duration", str(seconds),
-                            "--idle-timeout", "30", "--stats-json", str(cj)],
-                           stdout=subprocess.DEVNULL)
+                            "--idle-timeout", "30", "--stats-json", str(cj),
+                            *controller_args], stdout=subprocess.DEVNULL)
     try:
         r = subprocess.run([*EXE, "hil", "--ssp", str(ssp), "--listen", f"127.0.0.1:{port}",
                             "--frame", str(frame), "--duration", str(seconds), "--states",
                             STATES, "--max-overruns", "0", "--quiet", "--out", str(out),
                             "--output-interval", "0.01" if frame < 0.01 else str(frame),
-                            "--stats-json", str(bj)], capture_output=True, text=True,
-                           timeout=seconds * 3 + 60)
+                            "--stats-json", str(bj), *bench_args], capture_output=True,
+                           text=True, timeout=seconds * 3 + 60)
         if r.returncode != 0:
             raise SystemExit(r.stderr)
         ctl.wait(timeout=60)
@@ -169,10 +177,16 @@ def main():
     ap.add_argument("--ssp")
     ap.add_argument("--opcua", action="store_true", help="also the OPC UA runs (10 ms)")
     ap.add_argument("--only-opcua", action="store_true", help="only the OPC UA runs")
+    ap.add_argument("--bench-args", default="", help="extra options of `crane-cosim hil`")
+    ap.add_argument("--controller-args", default="",
+                    help="extra options of `crane-cosim controller`")
+    ap.add_argument("--no-libcosim", action="store_true", help="skip libcosim's run")
     a = ap.parse_args()
     ssp = a.ssp or subprocess.check_output([*EXE, "cache", "--build"], text=True).strip()
     out = Path(tempfile.mkdtemp(prefix="hil-bench-"))
-    print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {a.seconds:g} s per run")
+    print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {a.seconds:g} s per run; "
+          f"{Path(ssp).name}; bench {a.bench_args or '-'}; controller "
+          f"{a.controller_args or '-'}")
     if a.opcua or a.only_opcua:
         b, _c = ours(ssp, 0.01, a.seconds, out)
         print_lateness("hil, frame 10 ms, controller, no OPC UA server", b)
@@ -184,7 +198,8 @@ def main():
         if a.only_opcua:
             return
     for frame in (float(f) for f in a.frames.split(",")):
-        b, c = ours(ssp, frame, a.seconds, out)
+        b, c = ours(ssp, frame, a.seconds, out, shlex.split(a.bench_args),
+                    shlex.split(a.controller_args))
         lat, cmp_ = b["lateness"], b["compute"]
         lc = c["latency"]
         print(f"crane-cosim hil, frame {frame * 1e3:g} ms, factor 1, controller attached:")
@@ -199,6 +214,13 @@ def main():
         print(f"  command-to-state latency p50/p99/p99.9/max {lc['p50_us']:.0f}/"
               f"{lc['p99_us']:.0f}/{lc['p99.9_us']:.0f}/{lc['max_us']:.0f} us "
               f"(frame + 0.5 ms = {frame * 1e6 + 500:.0f} us)")
+        for who, st in (("bench", b), ("controller", c)):
+            rt = st.get("realtime") or {}
+            print(f"  {who}: {rt.get('policy')} {rt.get('priority')}, CPUs "
+                  f"{rt.get('affinity')}, memory locked {rt.get('memory_locked')}")
+        print(f"  load average at the end {os.getloadavg()[0]:.1f}")
+        if a.no_libcosim:
+            continue
         try:
             late, rtf, slow = libcosim(ssp, frame, a.seconds)
         except Exception as e:  # noqa: BLE001

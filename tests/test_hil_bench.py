@@ -148,8 +148,9 @@ def _bench_with_held_command(ssp, out, layout, command, *args, timeout=120):
 def test_one_fmu_bench_sends_the_two_fmu_benchs_states_bitwise(fmus, tmp_path):
     """CraneWindOne.ssp (CraneWind.fmu, one FMI step per frame) and CraneWind.ssp (two FMUs,
     Jacobi at the frame) on the bench, same held command, paper-wind-10t (turbulence on),
-    150 frames of 10 ms: the state datagrams are the same bytes but for the wall-clock
-    field; the layout --describe gives builds the command and reads the states."""
+    200 frames of 5 ms (so CraneWind.fmu's coupling step is set to the frame, not its
+    default 10 ms): the state datagrams are the same bytes but for the wall-clock field; the
+    layout --describe gives builds the command and reads the states."""
     layout = _describe(fmus["SSP1"])
     command = [0.02, 0.01, 0.05]               # rad/s, rad/s, m/s: all three drives move
     runs, errors = {}, []
@@ -159,8 +160,8 @@ def test_one_fmu_bench_sends_the_two_fmu_benchs_states_bitwise(fmus, tmp_path):
         out.mkdir()
         try:
             runs[name] = _bench_with_held_command(ssp, out, layout["command"], command,
-                                                  "paper-wind-10t", "--duration", "1.5",
-                                                  "--factor", "20")
+                                                  "paper-wind-10t", "--duration", "1",
+                                                  "--frame", "0.005", "--factor", "10")
         except BaseException as e:  # noqa: BLE001 - reported below
             errors.append(e)
 
@@ -177,7 +178,7 @@ def test_one_fmu_bench_sends_the_two_fmu_benchs_states_bitwise(fmus, tmp_path):
     cut = slice(wall["offset"], wall["offset"] + wall["size"])
     for name, (got, rc, err, stats) in runs.items():
         assert rc == 0, err
-        assert stats["frames"] == 150 and len(got) == 151, (name, len(got))
+        assert stats["frames"] == 200 and len(got) == 201, (name, len(got))
         # every frame computed with the command: the CSV's command columns from row 0
         d = read_csv(tmp_path / name / "hil-paper-wind-10t.csv")
         for n, v in zip(DEFAULT_COMMANDS, command):
@@ -190,7 +191,7 @@ def test_one_fmu_bench_sends_the_two_fmu_benchs_states_bitwise(fmus, tmp_path):
             frame, wall_ns, t, vals = bridge.unpack_state_datagram(data, len(DEFAULT_STATES))
             assert head == {"magic": b"CSTA", "version": 1, "count": len(DEFAULT_STATES),
                             "frame": k, "wall_ns": wall_ns, "time": t}
-            assert t == pytest.approx(0.01 * k, abs=1e-12) and tuple(values) == vals
+            assert t == pytest.approx(0.005 * k, abs=1e-12) and tuple(values) == vals
             assert 0 < t0 - wall_ns < 600e9          # a wall-clock time of this run
         assert stats["datagrams"]["dropped_total"] == 0
     two, one = runs["two"][0], runs["one"][0]
@@ -214,12 +215,14 @@ def test_one_fmu_bench_sends_the_two_fmu_benchs_states_bitwise(fmus, tmp_path):
     assert stats["host"]["cpu_count"] == os.cpu_count()
     assert stats["host"]["python"] == ".".join(map(str, sys.version_info[:3]))
     o = stats["options"]
-    assert (o["target"], o["frame"], o["factor"], o["duration"]) == ("paper-wind-10t", 0.01,
-                                                                       20.0, 1.5)
+    assert (o["target"], o["frame"], o["factor"], o["duration"]) == ("paper-wind-10t", 0.005,
+                                                                       10.0, 1.0)
     assert o["ssp"] == str(fmus["SSP1"]) and o["commands"] == DEFAULT_COMMANDS
     assert o["states"] == DEFAULT_STATES and o["command_timeout"] == 1000.0
     assert o["realtime"] == {"cpu": None, "rt_priority": None, "lock_memory": False}
     assert stats["system"]["components"] == ["cranewind"]
+    assert stats["system"]["parameters_set"] == {"coupling.step": 0.005}
+    assert runs["two"][3]["system"]["parameters_set"] == {}
     rt = stats["realtime"]
     assert rt["policy"] == "SCHED_OTHER" and rt["affinity"] == sorted(os.sched_getaffinity(0))
 

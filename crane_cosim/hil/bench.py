@@ -127,6 +127,17 @@ def bench_names(table, connected, components, names) -> dict:
     return mapped
 
 
+def coupling_at_frame(table, components, frame) -> dict:
+    """``{"coupling.step": frame}`` for a system that couples its models inside one FMU
+    (CraneWind.fmu's parameter ``coupling.step``), else ``{}``: one FMI step per frame, the
+    models coupled at the frame -- as the two-FMU system's Jacobi couples them at the frame
+    (so their state datagrams are the same bits at any frame)."""
+    name = system_name("coupling.step", components)
+    if name != "coupling.step" and table.get(name, ("",))[0] == "parameter":
+        return {"coupling.step": frame}
+    return {}
+
+
 def command_ranges(system, commands) -> list[tuple[float, float]]:
     """``(min, max)`` of each command input as its FMU declares it (unbounded where it does
     not): a datagram or OPC UA write outside is dropped (reason ``range``)."""
@@ -340,7 +351,8 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
     plan = plan_run(RunSpec(
         scenario=None, ssp=system, parameter_set=pset, step=opts.frame,
         stop_time=opts.duration if opts.duration is not None else 1e9 * opts.frame,
-        output_interval=n_every * opts.frame, on_grid=False))
+        output_interval=n_every * opts.frame, on_grid=False,
+        overrides=coupling_at_frame(table, system.components, opts.frame)))
     try:
         source = CommandSource(sock, opts.commands, [table[n][3] for n in opts.commands],
                                session_timeout=opts.command_timeout, peers=Peers(opts.peers),
@@ -596,8 +608,8 @@ def _loop(b: _Bench) -> int:
     stats = {
         "schema": STATS_SCHEMA, "started": b.started, "ended": iso_now(), "host": host(),
         "options": options_in_force(opts), "realtime": b.realtime,
-        "system": {"ssp": b.ssp,
-                   "components": list(ex.slaves)},
+        "system": {"ssp": b.ssp, "components": list(ex.slaves),
+                   "parameters_set": dict(b.wiring.plan.spec.overrides or {})},
         "frame_s": opts.frame, "factor": opts.factor, "frames": pacer.frames,
         "sim_time_s": ex.time, "wall_time_s": wall_s,
         "achieved_factor": pacer.achieved_factor(),
@@ -739,11 +751,12 @@ def _plot_lateness(pacer, path, opts):
     if xs:
         keep = [(x, f) for x, f in zip(xs, fs) if f < 1.0]
         n = h.n
+        bottom = min(0.5 / n, 0.01) if n > 1 else 0.01
         if keep:
-            ax_c.step([x for x, _ in keep], [f for _, f in keep], where="post", color="C0",
-                      lw=1.4, label="fraction of frames <= x")
+            ax_c.step([keep[0][0]] + [x for x, _ in keep], [bottom] + [f for _, f in keep],
+                      where="post", color="C0", lw=1.4, label="fraction of frames <= x")
         ax_c.set_yscale("logit")
-        ax_c.set_ylim(min(0.5 / n, 0.01) if n > 1 else 0.01, 1 - 0.5 / n if n > 1 else 0.99)
+        ax_c.set_ylim(bottom, 1 - 0.5 / n if n > 1 else 0.99)
         for p, key in ((50, "p50_us"), (99, "p99_us"), (99.9, "p99.9_us")):
             if p / 100 < 1 - 0.5 / n:
                 ax_c.plot([max(s[key], floor)], [p / 100], "o", color="C1", ms=4)
