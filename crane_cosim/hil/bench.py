@@ -773,6 +773,13 @@ def _plot_lateness(pacer, path, opts):
                  f"p99.9 {s['p99.9_us']:.0f}, max {s['max_us']:.0f} us; overruns "
                  f"{pacer.overruns}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    import os
+
+    part = path.with_name(f".{path.name}.part-{os.getpid()}")   # never a torn picture
+    try:
+        fig.savefig(part, dpi=100, format="png")
+        os.replace(part, path)
+    finally:
+        plt.close(fig)
+        part.unlink(missing_ok=True)
     return path
