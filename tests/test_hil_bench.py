@@ -389,3 +389,25 @@ def test_lateness_figure_writes_a_png(tmp_path):
         pacer.frames = n
         png = _plot_lateness(pacer, tmp_path / f"{name}.png", opts)
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_options_in_force_every_field_and_no_secret():
+    """Every BenchOptions field is in the statistics' ``options``; the OPC UA users table
+    (password hashes) never is."""
+    import dataclasses
+
+    from crane_cosim.hil.bench import BenchOptions, options_in_force
+    from crane_cosim.hil.opcua import OpcuaConfig
+    from crane_cosim.hil.realtime import RealtimeOptions
+
+    o = BenchOptions(frame=0.002, realtime=RealtimeOptions([1, 0], 7, True))
+    o.opcua = OpcuaConfig("opc.tcp://127.0.0.1:4840/crane-cosim", users="users.txt")
+    o.opcua.users = {"alice": "scrypt$16384$8$1$c2FsdA$aGFzaA"}
+    d = options_in_force(o)
+    assert set(d) == {f.name for f in dataclasses.fields(BenchOptions)}
+    assert d["frame"] == 0.002 and d["commands"] == DEFAULT_COMMANDS
+    assert d["realtime"] == {"cpu": [0, 1], "rt_priority": 7, "lock_memory": True}
+    assert d["opcua"]["url"] == "opc.tcp://127.0.0.1:4840/crane-cosim"
+    assert d["opcua"]["users_file"] == "users.txt"
+    text = json.dumps(d)
+    assert "scrypt" not in text and "alice" not in text

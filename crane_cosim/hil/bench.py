@@ -665,10 +665,17 @@ def _jsonable(v):
         return str(v)
     if hasattr(v, "as_dict"):
         return v.as_dict()
-    attrs = {k: getattr(v, k) for k in dir(v) if not k.startswith("_")
-             and k not in ("users", "checkpoint", "password")}
-    return {k: _jsonable(x) for k, x in attrs.items()
-            if x is None or isinstance(x, (bool, int, float, str, Path))}
+    out = {}
+    for k in dir(v):
+        if k.startswith("_") or k in ("users", "checkpoint", "password"):
+            continue
+        try:
+            x = getattr(v, k)
+        except Exception:  # noqa: BLE001 - a property that cannot answer is left out
+            continue
+        if x is None or isinstance(x, (bool, int, float, str, Path)):
+            out[k] = _jsonable(x)
+    return out
 
 
 def options_in_force(opts: BenchOptions) -> dict:
