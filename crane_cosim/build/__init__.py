@@ -2,7 +2,7 @@
 ``CraneWindOne.ssp`` (docs/cranewind.md), from the installed packages.
 
 ``python build_fmus.py [--out DIR]``, ``crane-cosim build`` and ``python -m crane_cosim.build`` are
-the same job. One module per step:
+the same job, with the same options (:func:`add_arguments`). One module per step:
 
 * :mod:`.sources` -- where the inputs are (packages, slave scripts, the native layer's C
   sources and the SSP sources, all package data) and their digest;
@@ -29,10 +29,10 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-__all__ = ["main", "build_all"]
+__all__ = ["main", "build_all", "add_arguments", "build_argv", "is_default_build",
+           "HelpFormatter"]
 
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
@@ -107,13 +107,29 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
     return built
 
 
-def main(argv=None) -> int:
+#: what ``--help`` of ``build_fmus.py`` and ``python -m crane_cosim.build`` says first
+DESCRIPTION = """\
+Build Crane.fmu, Wind.fmu, CraneWind.fmu, CraneWind.ssp and CraneWindOne.ssp into --out,
+each FMU validated with fmpy and stepped in a fresh process (docs/install.md)."""
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The build's options, one definition for ``python build_fmus.py``, ``python -m
+    crane_cosim.build`` and ``crane-cosim build`` (same names, defaults and help):
+    ``--out``, ``--rebuild``, ``--no-check``, ``--stock-binary``, ``--host-python``,
+    ``--stock-win64`` and the FMU names."""
     from .sources import FMUS
 
-    ap = argparse.ArgumentParser(prog="build_fmus.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("build"),
-                    help="output folder (default ./build)")
-    ap.add_argument("--no-check", action="store_true", help="skip validation and smoke runs")
+    ap.add_argument("--out", default="build", metavar="DIR",
+                    help="folder for Crane.fmu, Wind.fmu, CraneWind.fmu and the SSPs")
+    ap.add_argument("--rebuild", action="store_true",
+                    help="build into --out afresh; without it, crane-cosim build copies the "
+                         "build of the same inputs (the user cache's, built there if "
+                         "missing, or the one the wheel ships). build_fmus.py and python -m "
+                         "crane_cosim.build always build afresh; any of the options below "
+                         "(a build other than the default one) implies --rebuild")
+    ap.add_argument("--no-check", action="store_true",
+                    help="skip the fmpy validation and the step in a fresh process")
     ap.add_argument("--stock-binary", action="store_true",
                     help="keep pythonfmu's stock linux64 binary instead of compiling the "
                          "native FMI layer (for comparisons)")
@@ -124,13 +140,54 @@ def main(argv=None) -> int:
                     help="also list win64, with pythonfmu's stock DLL: untested, it needs a "
                          "Python installed on the Windows host and has none of the native "
                          "layer's state machine or refusals (docs/fmus-metadata.md)")
-    ap.add_argument("names", nargs="*", default=list(FMUS),
-                    help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
+    ap.add_argument("names", nargs="*", default=list(FMUS), metavar="FMU",
+                    help=f"FMUs to build, of {', '.join(FMUS)} (default: all {len(FMUS)}; "
+                         "the SSPs are packed when their FMUs are built)")
+
+
+def is_default_build(args: argparse.Namespace) -> bool:
+    """Whether ``args`` (of :func:`add_arguments`) ask for the default build, the one the
+    user cache and the wheel hold: every FMU, checked, native layer, portable."""
+    from .sources import FMUS
+
+    return (set(args.names) == set(FMUS) and not args.no_check and not args.stock_binary
+            and not args.host_python and not args.stock_win64)
+
+
+def build_argv(args: argparse.Namespace) -> list[str]:
+    """The command line of ``python -m crane_cosim.build`` for ``args`` (of
+    :func:`add_arguments`): how ``crane-cosim build`` runs a build in its own process."""
+    argv = ["--out", str(args.out)]
+    argv += [f"--{k.replace('_', '-')}" for k in ("no_check", "stock_binary", "host_python",
+                                                  "stock_win64") if getattr(args, k)]
+    return argv + list(args.names)
+
+
+def main(argv=None) -> int:
+    """``python build_fmus.py`` and ``python -m crane_cosim.build``: build afresh into
+    ``--out`` (``--rebuild`` is accepted and changes nothing here)."""
+    ap = argparse.ArgumentParser(prog="build_fmus.py", description=DESCRIPTION,
+                                 formatter_class=HelpFormatter)
+    add_arguments(ap)
     args = ap.parse_args(argv)
     try:
-        build_all(args.out, args.names, check=not args.no_check,
+        build_all(Path(args.out), args.names, check=not args.no_check,
                   stock_binary=args.stock_binary, host_python=args.host_python,
                   stock_win64=args.stock_win64)
     except ValueError as e:
         ap.error(str(e))
     return 0
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
+                    argparse.RawDescriptionHelpFormatter):
+    """Every option's default shown where it has one (not for flags and options whose
+    absence is the default), descriptions and epilogs kept as written: the help of the
+    build's scripts and of every ``crane-cosim`` command."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.default in (None, False, argparse.SUPPRESS) or "(default" in text
+                or "%(default)" in text):
+            return text
+        return super()._get_help_string(action)

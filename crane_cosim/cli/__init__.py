@@ -17,6 +17,7 @@ import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
+from ..build import HelpFormatter
 from ..engine.hints import suggest
 from . import build, calibrate, ensemble, hil, run, ssp
 from ._common import UsageError
@@ -38,19 +39,6 @@ Documentation:  docs/ of the project (getting-started.md, master.md, hil.md, ...
 
 Exit status: 0 done, 1 a component refused during a run (the CSV keeps every row reached),
 2 bad usage (one line on stderr), 130 Ctrl-C, 143 SIGTERM."""
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
-                    argparse.RawDescriptionHelpFormatter):
-    """Every option's default shown where it has one (not for flags and options whose
-    absence is the default), descriptions and epilogs kept as written."""
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        if (action.default in (None, False, argparse.SUPPRESS) or "(default" in text
-                or "%(default)" in text):
-            return text
-        return super()._get_help_string(action)
 
 
 class Parser(argparse.ArgumentParser):

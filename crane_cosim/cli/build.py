@@ -6,18 +6,30 @@ from __future__ import annotations
 import subprocess
 import sys
 
+from ._common import UsageError
+
 
 def _cmd_build(a) -> int:
     """Build into the cache (or take the shipped or cached build of the same inputs) and
-    copy the FMUs and the SSP into ``--out``; ``--rebuild`` builds into ``--out`` afresh."""
+    copy the FMUs and the SSP into ``--out``; ``--rebuild``, or any option that asks for
+    another build than the default one, builds into ``--out`` afresh (``python -m
+    crane_cosim.build`` with the same options: one implementation)."""
     import filecmp
     import shutil
     from pathlib import Path
 
+    from ..build import build_argv, is_default_build
     from ..build.cache import ARTEFACTS, ensure_build
+    from ..build.sources import FMUS
+    from ..engine.files import writable_folder
+    from ..engine.hints import suggest
 
-    if a.rebuild:
-        return subprocess.call([sys.executable, "-m", "crane_cosim.build", "--out", a.out])
+    unknown = [n for n in a.names if n not in FMUS]
+    if unknown:
+        raise UsageError(f"build: unknown FMU {unknown[0]!r}{suggest(unknown[0], list(FMUS))}")
+    writable_folder(a.out, "--out")
+    if a.rebuild or not is_default_build(a):
+        return subprocess.call([sys.executable, "-m", "crane_cosim.build", *build_argv(a)])
     try:
         ssp, built = ensure_build()
     except RuntimeError as e:
@@ -86,12 +98,11 @@ def _print_json(doc: dict) -> None:
 
 
 def add_parsers(sub) -> None:
-    b = sub.add_parser("build", help="build the FMUs and the SSP")
-    b.add_argument("--out", default="build", help="folder for Crane.fmu, Wind.fmu, "
-                   "CraneWind.fmu and the SSPs")
-    b.add_argument("--rebuild", action="store_true",
-                   help="build into --out afresh instead of reusing the build of the same "
-                        "inputs (the cache's, or the one the wheel ships)")
+    from ..build import DESCRIPTION, add_arguments
+
+    b = sub.add_parser("build", help="build the FMUs and the SSP",
+                       description=DESCRIPTION + "\nThe options are build_fmus.py's.")
+    add_arguments(b)
     b.set_defaults(func=_cmd_build)
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true", help="build it if it is missing")
