@@ -9,7 +9,8 @@ then hashes): a folder without a manifest, or with a missing, truncated or alter
 never used; it is unpacked anew. (BLAKE2b, not SHA-256: the same strength, and about 1.6
 times as fast here, where every run hashes every unpacked file.) An SSP package goes the
 same way (:mod:`.system`). Files an FMU writes into its folder when it runs (bytecode
-caches) are not in the manifest and do not matter.
+caches) are not in the manifest and do not matter. Every use sets the folder's modification
+time (:func:`touch`): its last use, which ``crane-cosim cache list`` shows.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import shutil
 import zipfile
 from pathlib import Path
 
-__all__ = ["cache_root", "unpacked_fmu", "file_digest", "MANIFEST"]
+__all__ = ["cache_root", "unpacked_fmu", "file_digest", "touch", "MANIFEST"]
 
 #: the manifest of an unpacked FMU, written last
 MANIFEST = ".crane-cosim-manifest.json"
@@ -109,6 +110,16 @@ def _unpack(fmu: Path, target: Path) -> None:
     tmp.replace(target / MANIFEST)
 
 
+def touch(folder: Path) -> None:
+    """Record a use of the cache folder ``folder``: its modification time is set to now
+    (``crane-cosim cache list`` shows it as the last use; ``cache prune --older-than``
+    reads it). One system call; a read-only cache is left as it is."""
+    try:
+        os.utime(folder)
+    except OSError:
+        pass
+
+
 def unpacked_fmu(fmu_path, root: Path | None = None) -> Path:
     """The folder ``fmu_path`` is unpacked in, keyed by its content (unpacked now if no
     valid unpack of that content exists). Raises ``zipfile.BadZipFile``/``OSError`` for a
@@ -117,11 +128,13 @@ def unpacked_fmu(fmu_path, root: Path | None = None) -> Path:
     base = (root or cache_root()) / "unpacked"
     folder = base / file_digest(fmu)
     if _valid(folder):
+        touch(folder)
         return folder
     base.mkdir(parents=True, exist_ok=True)
     with open(folder.with_name(folder.name + ".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if _valid(folder):                        # unpacked by another process meanwhile
+            touch(folder)
             return folder
         tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
