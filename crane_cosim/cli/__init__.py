@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK (argcomplete's global completion: crane_cosim/cli/complete.py)
 """The ``crane-cosim`` command: one sub-command per job, one module per command group
 (:mod:`.run`, :mod:`.build`, :mod:`.ssp`, :mod:`.hil`, :mod:`.ensemble`,
 :mod:`.calibrate`).
@@ -6,7 +7,9 @@ Conventions of every command: errors are one line on stderr with exit status 2 (
 component's refusal during a run: 1; Ctrl-C: 130; SIGTERM: 143); a mistyped sub-command,
 option, scenario, parameter set or variable is answered with the nearest valid names; a
 closed pipe (``crane-cosim list variables | head``) ends the command quietly; ``--json``
-prints what a script reads, with a ``schema`` key naming its layout and version.
+prints what a script reads, with a ``schema`` key naming its layout and version; the shell
+completes sub-commands, options, scenarios, parameter sets and variables (:mod:`.complete`,
+with argcomplete).
 """
 
 from __future__ import annotations
@@ -18,7 +21,6 @@ import xml.etree.ElementTree as ET
 import zipfile
 
 from ..build import HelpFormatter
-from ..engine.hints import suggest
 from . import build, calibrate, ensemble, hil, run, ssp
 from ._common import UsageError
 
@@ -49,6 +51,8 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, **kw)
 
     def error(self, message: str):
+        from ..engine.hints import suggest
+
         m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
         if m:
             choices = re.findall(r"'([^']*)'", m.group(2)) or \
@@ -81,6 +85,10 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     ap = parser()
+    if argv is None:
+        from .complete import complete
+
+        complete(ap)                      # a shell's completion request: answered, ended
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv:
         ap.print_usage(sys.stderr)

@@ -13,28 +13,65 @@
   input files.
 """
 
-from .algorithm import Algorithm, FixedStepJacobi
-from .execution import Clock, Execution, ExecutionState, split_name
-from .manipulators import (
-    Identified,
-    InputFilter,
-    InputProfiles,
-    Manipulator,
-    OutputFilter,
-    Source,
-    Stateful,
-    capabilities,
-)
-from .observers import (
-    CsvRecorder,
-    MemoryRecorder,
-    Observer,
-    Progress,
-    RestoreListener,
-    read_csv,
-)
-from .slaves import FMUSlave, PythonSlave, Slave, SlaveError
-from .system import Component, Connection, System, Variable, load_system
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:                  # for type checkers and static documentation tools
+    from .algorithm import Algorithm, FixedStepJacobi
+    from .execution import Clock, Execution, ExecutionState, split_name
+    from .manipulators import (
+        Identified,
+        InputFilter,
+        InputProfiles,
+        Manipulator,
+        OutputFilter,
+        Source,
+        Stateful,
+        capabilities,
+    )
+    from .observers import (
+        CsvRecorder,
+        MemoryRecorder,
+        Observer,
+        Progress,
+        RestoreListener,
+        read_csv,
+    )
+    from .slaves import FMUSlave, PythonSlave, Slave, SlaveError
+    from .system import Component, Connection, System, Variable, load_system
+
+#: name -> the submodule it is defined in, imported on first use (``import
+#: crane_cosim.engine.hints`` then costs no numpy, and the command line starts fast)
+_LAZY = {
+    "Algorithm": "algorithm",
+    "FixedStepJacobi": "algorithm",
+    "Clock": "execution",
+    "Execution": "execution",
+    "ExecutionState": "execution",
+    "split_name": "execution",
+    "Identified": "manipulators",
+    "InputFilter": "manipulators",
+    "InputProfiles": "manipulators",
+    "Manipulator": "manipulators",
+    "OutputFilter": "manipulators",
+    "Source": "manipulators",
+    "Stateful": "manipulators",
+    "capabilities": "manipulators",
+    "CsvRecorder": "observers",
+    "MemoryRecorder": "observers",
+    "Observer": "observers",
+    "Progress": "observers",
+    "RestoreListener": "observers",
+    "read_csv": "observers",
+    "FMUSlave": "slaves",
+    "PythonSlave": "slaves",
+    "Slave": "slaves",
+    "SlaveError": "slaves",
+    "Component": "system",
+    "Connection": "system",
+    "System": "system",
+    "Variable": "system",
+    "load_system": "system",
+}
 
 __all__ = ["Execution", "ExecutionState", "Clock", "split_name", "Algorithm",
            "FixedStepJacobi", "InputProfiles", "Manipulator", "Source", "InputFilter",
@@ -42,3 +79,18 @@ __all__ = ["Execution", "ExecutionState", "Clock", "split_name", "Algorithm",
            "MemoryRecorder", "Observer", "RestoreListener", "Progress", "read_csv",
            "FMUSlave", "PythonSlave", "Slave", "SlaveError", "Component", "Connection",
            "System", "Variable", "load_system"]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
