@@ -60,10 +60,13 @@ class Parser(argparse.ArgumentParser):
             message = f"invalid choice {m.group(1)!r}{suggest(m.group(1), choices)}"
         m = re.match(r"unrecognized arguments: (.*)", message)
         if m:
-            options = [o for a in self._actions for o in a.option_strings]
-            for sub in self._subparsers._group_actions if self._subparsers else []:
-                for p in getattr(sub, "choices", {}).values():
-                    options += [o for a in p._actions for o in a.option_strings]
+            options, todo = [], [self]
+            while todo:                           # this parser's and every sub-command's
+                p = todo.pop()
+                for a in p._actions:
+                    options += a.option_strings
+                    if isinstance(a, argparse._SubParsersAction):
+                        todo += list(a.choices.values())
             first = m.group(1).split()[0]
             message += suggest(first.split("=")[0], sorted(set(options)))
         self.exit(2, f"{self.prog}: {message}\n")
