@@ -148,10 +148,9 @@ def _cmd_fmu_info(a) -> int:
     from pathlib import Path
 
     from ..build.runtime import fmu_info
+    from ..engine.files import readable_file
 
-    path = Path(a.fmu)
-    if not path.is_file():
-        raise ValueError(f"fmu-info {path}: no such file")
+    path = readable_file(Path(a.fmu), "fmu-info")
     try:
         info = fmu_info(path)
     except zipfile.BadZipFile:

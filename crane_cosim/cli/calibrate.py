@@ -18,6 +18,10 @@ def _cmd_calibrate(a) -> int:
         check_scheduler(a.scheduler)      # a refused or bad address: at once
     if a.workers is not None and a.workers < 0:
         raise UsageError(f"--workers {a.workers}: must be >= 0 (0: serially, no Dask)")
+    if a.ssp_out:
+        from ..engine.files import writable_file
+
+        writable_file(a.ssp_out, "--ssp-out")
     with Interrupts() as intr:
         try:
             fr, written = run_calibration(a.spec, out=a.out, ssp=a.ssp, ssp_out=a.ssp_out,

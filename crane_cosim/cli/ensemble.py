@@ -44,6 +44,10 @@ def _cmd_envelope(a) -> int:
         from ..ensemble.pool import check_scheduler
 
         check_scheduler(a.scheduler)
+    if a.png:
+        from ..engine.files import writable_file
+
+        writable_file(a.png, "--png")
     with Interrupts() as intr:
         try:
             res = run_envelope(a, stop=lambda: intr.signal is not None)

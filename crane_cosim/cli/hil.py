@@ -41,6 +41,8 @@ def _cmd_hil(a) -> int:
         writable_folder(a.out, "--out")
         if a.checkpoint:
             writable_file(a.checkpoint, "--checkpoint")
+        if a.stats_json:
+            writable_file(a.stats_json, "--stats-json")
     if a.resume and not a.describe:
         from ..app.checkpoint import Resume
 
@@ -57,8 +59,11 @@ def _cmd_hil(a) -> int:
 
 
 def _cmd_controller(a) -> int:
+    from ..engine.files import writable_file
     from ..hil.controller import ControllerOptions, run_controller
 
+    if a.stats_json:
+        writable_file(a.stats_json, "--stats-json")
     return run_controller(ControllerOptions(
         bench=a.bench, listen=a.listen, commands=names(a.commands) or [],
         states=names(a.states) or [], signal=a.signal, anti_sway=a.anti_sway, gain=a.gain,

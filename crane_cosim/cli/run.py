@@ -207,12 +207,10 @@ def _cmd_list(a) -> int:
 
 def _cmd_plot(a) -> int:
     from ..app.plots import plot_results
-    from ..engine.files import writable_folder
+    from ..engine.files import readable_file, writable_folder
     from ..engine.observers import read_csv
 
-    csv = Path(a.csv)
-    if not csv.is_file():
-        raise UsageError(f"plot {csv}: no such file")
+    csv = readable_file(a.csv, "plot")
     data = read_csv(csv)
     if "time" not in data:
         cols = ", ".join(list(data)[:8]) + (", ..." if len(data) > 8 else "")

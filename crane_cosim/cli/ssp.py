@@ -80,13 +80,17 @@ def bind_parameter_set(source: Path, name: str, dest: Path) -> Path:
 
 def _cmd_ssp(a) -> int:
     from ..app.run import default_ssp
+    from ..engine.files import readable_file, writable_file
 
     source = Path(a.ssp) if a.ssp else default_ssp()
-    if not source.is_file():
-        raise UsageError(f"--ssp {source}: not an SSP file (a .ssp zip)")
+    if source.is_dir():
+        raise UsageError(f"--ssp {source}: is a folder; ssp copies an SSP file (a .ssp zip)")
+    readable_file(source, "--ssp")
     out = Path(a.output)
     if out.resolve() == source.resolve():
         raise UsageError("-o must not be the source SSP")
+    if out.parent.exists():               # (a missing folder is made, as before)
+        writable_file(out, "-o")
     print(bind_parameter_set(source, a.parameter_set, out))
     return 0
 

@@ -7,9 +7,10 @@ and TOML input files.
 * :func:`rewrite_zip` -- a zip (an FMU, an SSP) rewritten with members replaced and added,
   atomically;
 * :func:`zip_bytes` -- a zip file's bytes, or a folder (an unpacked SSP) zipped in memory;
-* :func:`check_stem`, :func:`writable_folder`, :func:`writable_file` -- a result name that
-  stays inside its folder, an output folder and a file location checked (not made) before
-  a run starts, each problem one line naming the option;
+* :func:`check_stem`, :func:`writable_folder`, :func:`writable_file`, :func:`readable_file`
+  -- a result name that stays inside its folder, an output folder and a file location
+  checked (not made) before a run starts, an input file that exists, is a file and can be
+  read, each problem one line naming the option;
 * :func:`read_toml` and :class:`SpecError` -- a TOML input file (a sweep or calibration spec,
   a fault schedule) read into a dict; every problem one line naming the file and, where
   there is one, the line (TOML syntax) or the key (:meth:`SpecError.at`).
@@ -27,7 +28,7 @@ from typing import IO, Callable
 
 __all__ = ["atomic_write", "rewrite_zip", "zip_bytes", "read_toml", "read_spec",
            "read_spec_table", "SpecError",
-           "check_stem", "writable_folder", "writable_file"]
+           "check_stem", "writable_folder", "writable_file", "readable_file"]
 
 
 def atomic_write(path: str | Path, data: bytes | Callable[[IO[bytes]], object]) -> None:
@@ -233,4 +234,21 @@ def writable_file(path: str | Path, what: str) -> Path:
     if not os.access(folder, os.W_OK | os.X_OK) or (path.exists()
                                                      and not os.access(path, os.W_OK)):
         raise ValueError(f"{what} {path}: not writable")
+    return path
+
+
+def readable_file(path: str | Path, what: str) -> Path:
+    """``path`` as an input file: it exists, is a file (not a folder) and can be opened for
+    reading; refused in one line naming ``what`` otherwise (what the file holds is for its
+    reader to check)."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"{what} {path}: no such file")
+    if path.is_dir():
+        raise ValueError(f"{what} {path}: is a folder, not a file")
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as e:
+        raise ValueError(f"{what} {path}: cannot read ({e.strerror})") from None
     return path

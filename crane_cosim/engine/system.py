@@ -191,7 +191,14 @@ def _unpacked_ssp(path: Path) -> Path:
 
 def _load(path: Path, tmp_dirs: list) -> System:
     tmp = None
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such SSP file or folder")
     if path.is_file():
+        try:
+            with open(path, "rb"):
+                pass
+        except OSError as e:
+            raise ValueError(f"{path}: cannot read ({e.strerror})") from None
         if not zipfile.is_zipfile(path):
             raise ValueError(f"{path} is neither an SSP zip nor a folder")
         from fmpy.ssp.ssd import read_ssd

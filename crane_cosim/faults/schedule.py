@@ -226,5 +226,10 @@ def parse_schedule(data: dict, source: str = "") -> FaultSchedule:
 
 
 def load_schedule(path: str | Path) -> FaultSchedule:
-    """Read a TOML fault schedule; :class:`FaultError` (one line) for anything wrong."""
-    return parse_schedule(read_toml(path, FaultError), str(path))
+    """Read a TOML fault schedule; :class:`FaultError` (one line) for anything wrong, a file
+    without any ``[[fault]]`` entry (an empty file given as a schedule) included."""
+    schedule = parse_schedule(read_toml(path, FaultError), str(path))
+    if not schedule.faults:
+        raise FaultError(f"{path}: no [[fault]] entries (a fault schedule names at least one "
+                         "fault; leave out --faults to run without faults)")
+    return schedule
