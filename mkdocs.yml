@@ -19,6 +19,7 @@ theme:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - The command line: cli.md
   - Installing (wheel, caches): install.md
   - The model: model.md
   - The FMUs: fmus.md
