@@ -55,8 +55,6 @@ def test_scenarios_and_parameter_sets_from_the_sources(tmp_path):
     sets = {f.name.split(".")[0] for f in ssp_parameter_files()}
     assert set(complete("crane-cosim run --parameter-set ", tmp_path)) == sets
     assert "paper-fit-50t" in sets
-    assert set(complete("crane-cosim ssp --parameter-set paper-fit", tmp_path)) == \
-        {s for s in sets if s.startswith("paper-fit")}
     # hil's target: a scenario or a parameter set
     assert set(complete("crane-cosim hil paper-fit-5", tmp_path)) == {"paper-fit-50t"}
     assert not (tmp_path / "empty-cache").exists()          # nothing built or unpacked

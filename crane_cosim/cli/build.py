@@ -197,7 +197,9 @@ def add_parsers(sub) -> None:
     c.add_argument("--build", action="store_true", help="build it if it is missing")
     c.add_argument("--json", action="store_true", help=f"print as JSON ({CACHE_SCHEMA})")
     c.set_defaults(func=_cmd_cache, cache_cmd=None)
-    cs = c.add_subparsers(dest="cache_cmd", metavar="list|prune")
+    cs = c.add_subparsers(dest="cache_cmd", metavar="[list|prune]",
+                          help="optional: list or prune the cache (cache list --help, cache "
+                               "prune --help)")
     cl = cs.add_parser("list", help="each cache folder: size, version, Python, last use",
                        description="List the cache's folders: kind (build, unpacked, "
                                    "partial), size, the crane-cosim\nversion and Python they "
