@@ -46,6 +46,32 @@ Exit status: 0 done, 1 a component refused during a run (the CSV keeps every row
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2) that name the nearest valid choice."""
 
+    #: the command line being parsed (set by :func:`main`): the options suggested for a
+    #: mistyped one are those of the sub-commands it names
+    argv: list[str] | None = None
+
+    def _scope(self) -> list[argparse.ArgumentParser]:
+        """This parser and the sub-commands the command line names (``cache prune``), or,
+        without a command line, this parser and every sub-command below it."""
+        def subs(p):
+            return [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+
+        chain, p = [self], self
+        if self.argv is None:
+            todo = [self]
+            while todo:
+                p = todo.pop()
+                for a in subs(p):
+                    todo += list(a.choices.values())
+                    chain += list(a.choices.values())
+            return chain
+        for word in self.argv:
+            nxt = next((a.choices[word] for a in subs(p) if word in a.choices), None)
+            if nxt is not None:
+                chain.append(nxt)
+                p = nxt
+        return chain
+
     def __init__(self, *args, **kw):
         kw.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kw)
@@ -60,13 +86,7 @@ class Parser(argparse.ArgumentParser):
             message = f"invalid choice {m.group(1)!r}{suggest(m.group(1), choices)}"
         m = re.match(r"unrecognized arguments: (.*)", message)
         if m:
-            options, todo = [], [self]
-            while todo:                           # this parser's and every sub-command's
-                p = todo.pop()
-                for a in p._actions:
-                    options += a.option_strings
-                    if isinstance(a, argparse._SubParsersAction):
-                        todo += list(a.choices.values())
+            options = [o for p in self._scope() for a in p._actions for o in a.option_strings]
             first = m.group(1).split()[0]
             message += suggest(first.split("=")[0], sorted(set(options)))
         self.exit(2, f"{self.prog}: {message}\n")
@@ -93,6 +113,7 @@ def main(argv=None) -> int:
 
         complete(ap)                      # a shell's completion request: answered, ended
     argv = sys.argv[1:] if argv is None else list(argv)
+    ap.argv = argv
     if not argv:
         ap.print_usage(sys.stderr)
         print("crane-cosim: give a command (the main job: crane-cosim run; all: crane-cosim "
