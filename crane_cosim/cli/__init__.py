@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK (argcomplete's global completion: crane_cosim/cli/complete.py)
 """The ``crane-cosim`` command: one sub-command per job, one module per command group
 (:mod:`.run`, :mod:`.build`, :mod:`.ssp`, :mod:`.hil`, :mod:`.ensemble`,
 :mod:`.calibrate`).
@@ -6,7 +7,9 @@ Conventions of every command: errors are one line on stderr with exit status 2 (
 component's refusal during a run: 1; Ctrl-C: 130; SIGTERM: 143); a mistyped sub-command,
 option, scenario, parameter set or variable is answered with the nearest valid names; a
 closed pipe (``crane-cosim list variables | head``) ends the command quietly; ``--json``
-prints what a script reads, with a ``schema`` key naming its layout and version.
+prints what a script reads, with a ``schema`` key naming its layout and version; the shell
+completes sub-commands, options, scenarios, parameter sets and variables (:mod:`.complete`,
+with argcomplete).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
-from ..engine.hints import suggest
+from ..build import HelpFormatter
 from . import build, calibrate, ensemble, hil, run, ssp
 from ._common import UsageError
 
@@ -40,27 +43,42 @@ Exit status: 0 done, 1 a component refused during a run (the CSV keeps every row
 2 bad usage (one line on stderr), 130 Ctrl-C, 143 SIGTERM."""
 
 
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
-                    argparse.RawDescriptionHelpFormatter):
-    """Every option's default shown where it has one (not for flags and options whose
-    absence is the default), descriptions and epilogs kept as written."""
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        if (action.default in (None, False, argparse.SUPPRESS) or "(default" in text
-                or "%(default)" in text):
-            return text
-        return super()._get_help_string(action)
-
-
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2) that name the nearest valid choice."""
+
+    #: the command line being parsed (set by :func:`main`): the options suggested for a
+    #: mistyped one are those of the sub-commands it names
+    argv: list[str] | None = None
+
+    def _scope(self) -> list[argparse.ArgumentParser]:
+        """This parser and the sub-commands the command line names (``cache prune``), or,
+        without a command line, this parser and every sub-command below it."""
+        def subs(p):
+            return [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+
+        chain, p = [self], self
+        if self.argv is None:
+            todo = [self]
+            while todo:
+                p = todo.pop()
+                for a in subs(p):
+                    todo += list(a.choices.values())
+                    chain += list(a.choices.values())
+            return chain
+        for word in self.argv:
+            nxt = next((a.choices[word] for a in subs(p) if word in a.choices), None)
+            if nxt is not None:
+                chain.append(nxt)
+                p = nxt
+        return chain
 
     def __init__(self, *args, **kw):
         kw.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kw)
 
     def error(self, message: str):
+        from ..engine.hints import suggest
+
         m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
         if m:
             choices = re.findall(r"'([^']*)'", m.group(2)) or \
@@ -68,10 +86,7 @@ class Parser(argparse.ArgumentParser):
             message = f"invalid choice {m.group(1)!r}{suggest(m.group(1), choices)}"
         m = re.match(r"unrecognized arguments: (.*)", message)
         if m:
-            options = [o for a in self._actions for o in a.option_strings]
-            for sub in self._subparsers._group_actions if self._subparsers else []:
-                for p in getattr(sub, "choices", {}).values():
-                    options += [o for a in p._actions for o in a.option_strings]
+            options = [o for p in self._scope() for a in p._actions for o in a.option_strings]
             first = m.group(1).split()[0]
             message += suggest(first.split("=")[0], sorted(set(options)))
         self.exit(2, f"{self.prog}: {message}\n")
@@ -93,7 +108,12 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     ap = parser()
+    if argv is None:
+        from .complete import complete
+
+        complete(ap)                      # a shell's completion request: answered, ended
     argv = sys.argv[1:] if argv is None else list(argv)
+    ap.argv = argv
     if not argv:
         ap.print_usage(sys.stderr)
         print("crane-cosim: give a command (the main job: crane-cosim run; all: crane-cosim "
