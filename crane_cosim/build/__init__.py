@@ -10,6 +10,9 @@ the same job. One module per step:
 * :mod:`.fmus` -- stage, build with pythonfmu, complete, install the native layer, check;
 * :mod:`.fmi2_model_description` -- the FMI 2.0 modelDescription.xml completed from the
   variable table (units, initial unknowns, default experiment, capability flags);
+* :mod:`.fmi3` and :mod:`.fmi3_model_description` -- the FMI 3.0 FMUs (``--fmi 3``, into
+  ``<out>/fmi3/``) made from the FMI 2.0 ones: the FMI 3.0 face of the native layer, the
+  FMI 3.0 model description (docs/fmi3.md);
 * :mod:`.native` -- compile the native FMI layer (``native/``) and write the Python record;
 * :mod:`.runtime` -- collect the embedded Python runtime of a portable FMU (and ``fmu_info``);
 * :mod:`.ssp` -- pack and check the SSP;
@@ -37,15 +40,17 @@ __all__ = ["main", "build_all"]
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
               quiet: bool = False, host_python: bool = False,
-              stock_win64: bool = False) -> dict[str, Path]:
+              stock_win64: bool = False, fmi=(2,)) -> dict[str, Path]:
     """Build the FMUs ``names`` (default all) into ``out``, and the SSP when all are built;
     returns ``{name: path}`` with ``"SSP"`` for the package (and ``"SSP1"`` for the
     one-component CraneWindOne.ssp when CraneWind.fmu is built). The FMUs are portable (each
     carries its own Python runtime, :mod:`.runtime`) unless ``host_python`` (or no native
     layer, or a Python without a shared libpython: then with a warning). ``stock_win64``
     keeps pythonfmu's stock win64 binary (docs/fmus-metadata.md: untested, needs an installed
-    Python, none of the native layer's state machine). The stages and their times go to
-    stderr (:mod:`.progress`)."""
+    Python, none of the native layer's state machine). ``fmi``: the FMI versions to build
+    (``3``: the FMI 3.0 FMUs and SSPs into ``out/fmi3/``, made from FMI 2.0 ones built
+    beside, or in a temporary folder without ``2``; keys ``"<name>@3"``, ``"SSP@3"``,
+    ``"SSP1@3"``). The stages and their times go to stderr (:mod:`.progress`)."""
     from .fmus import build_fmu, check_fmu
     from .native import compile_native
     from .progress import Progress
@@ -57,11 +62,20 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise ValueError(f"unknown FMU(s) {unknown}; valid: {list(FMUS)}")
+    fmi = sorted(set(fmi))
+    if not fmi or not set(fmi) <= {2, 3}:
+        raise ValueError(f"--fmi {fmi}: the FMI versions are 2 and 3")
+    if 3 in fmi and stock_binary:
+        raise ValueError("--fmi 3 needs the native FMI layer: not with --stock-binary")
     packs = (set(SSP_FMUS) <= set(names)) + ("CraneWind" in names)
-    progress = Progress(1 + len(names) * (4 + check) + (1 + check) * packs, quiet=quiet)
-    out = Path(out)
+    n3 = (len(names) * (1 + check) + (1 + check) * packs) if 3 in fmi else 0
+    progress = Progress(1 + len(names) * (4 + check) + (1 + check) * packs * (2 in fmi) + n3,
+                        quiet=quiet)
+    final, out = Path(out), Path(out)
     built: dict[str, Path] = {}
     with tempfile.TemporaryDirectory(prefix="crane_cosim_native_") as work:
+        if 2 not in fmi:                  # the FMI 2.0 FMUs the FMI 3.0 ones are made of
+            out = Path(work) / "fmi2"
         native = None
         with progress.stage("native FMI layer: compile"):
             if stock_binary:
@@ -89,6 +103,13 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
                 with progress.stage(f"{name}.fmu: check (fmpy validation, a step in a fresh "
                                     "process)"):
                     check_fmu(path)
+        if 3 in fmi:
+            if native is None:
+                raise RuntimeError("--fmi 3: the native FMI layer could not be compiled "
+                                   "(see the warning above); no FMI 3.0 FMU can be built")
+            built.update(_build_fmi3(final, built, native, check, progress))
+        if 2 not in fmi:
+            built = {k: v for k, v in built.items() if k.endswith("@3")}
     if set(SSP_FMUS) <= set(built):
         with progress.stage("CraneWind.ssp: pack"):
             built["SSP"] = ssp = pack_ssp(out, built)
@@ -105,6 +126,43 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
                 check_ssp(one)
     progress.done(f"built {', '.join(p.name for p in built.values())} into {out}")
     return built
+
+
+def _build_fmi3(out: Path, built: dict, native, check: bool, progress) -> dict[str, Path]:
+    """The FMI 3.0 FMUs of the FMI 2.0 FMUs ``built`` into ``out/fmi3/``, and their SSPs."""
+    from .fmi3 import FMI3_FOLDER, check_fmu3, fmi3_fmu
+    from .ssp import SSP_FMUS, check_ssp, pack_ssp
+    from .ssp_one import pack_one_ssp
+
+    folder = out / FMI3_FOLDER
+    done: dict[str, Path] = {}
+    fmus = {k: v for k, v in built.items() if k not in ("SSP", "SSP1")}
+    for name, path in fmus.items():
+        with progress.stage(f"fmi3/{name}.fmu: FMI 3.0 (the fmi3 face, modelDescription.xml)"):
+            done[name] = fmi3_fmu(path, folder / f"{name}.fmu", native)
+        if check:
+            with progress.stage(f"fmi3/{name}.fmu: check (fmpy validation, a step in a fresh "
+                                "process)"):
+                check_fmu3(done[name])
+    packs = {}
+    if set(SSP_FMUS) <= set(done):
+        with progress.stage("fmi3/CraneWind.ssp: pack"):
+            packs["SSP"] = pack_ssp(folder, done)
+    if "CraneWind" in done:
+        with progress.stage("fmi3/CraneWindOne.ssp: pack"):
+            packs["SSP1"] = pack_one_ssp(folder, done["CraneWind"])
+    for ssp in packs.values():
+        if check:
+            with progress.stage(f"fmi3/{ssp.name}: check"):
+                check_ssp(ssp, libcosim=False)      # libcosim imports FMI 1.0 and 2.0 only
+    return {f"{k}@3": v for k, v in {**done, **packs}.items()}
+
+
+def add_fmi_argument(ap) -> None:
+    """The ``--fmi`` option of ``build_fmus.py`` and ``crane-cosim build``."""
+    ap.add_argument("--fmi", type=int, choices=(2, 3), action="append",
+                    help="the FMI version to build, 2 (default) or 3 (FMI 3.0 Co-Simulation "
+                         "FMUs and SSPs into OUT/fmi3/); repeat for both: --fmi 2 --fmi 3")
 
 
 def main(argv=None) -> int:
@@ -124,13 +182,14 @@ def main(argv=None) -> int:
                     help="also list win64, with pythonfmu's stock DLL: untested, it needs a "
                          "Python installed on the Windows host and has none of the native "
                          "layer's state machine or refusals (docs/fmus-metadata.md)")
+    add_fmi_argument(ap)
     ap.add_argument("names", nargs="*", default=list(FMUS),
                     help=f"FMUs to build {list(FMUS)} (the SSP is packed when all are)")
     args = ap.parse_args(argv)
     try:
         build_all(args.out, args.names, check=not args.no_check,
                   stock_binary=args.stock_binary, host_python=args.host_python,
-                  stock_win64=args.stock_win64)
+                  stock_win64=args.stock_win64, fmi=args.fmi or (2,))
     except ValueError as e:
         ap.error(str(e))
     return 0

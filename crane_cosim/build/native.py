@@ -20,7 +20,7 @@ __all__ = ["NativeLayer", "compile_native", "python_record", "install_native",
            "PYTHON_RECORD", "IMPL_SUFFIX", "EMBED_SUFFIX",
            "WORKER_SUFFIX"]
 
-#: the record of the build's Python in the FMU (read by native/fmi2_loader.c)
+#: the record of the build's Python in the FMU (read by native/ccn_loader.c)
 PYTHON_RECORD = "resources/crane_cosim_python.cfg"
 #: the implementation library beside binaries/linux64/<id>.so (CCN_IMPL_SUFFIX in C)
 IMPL_SUFFIX = "-python.so"
@@ -38,6 +38,9 @@ class NativeLayer:
     embed: Path
     worker: Path
     compiler: str
+    #: the FMI 3.0 loader (the same core with the fmi3 face), installed as
+    #: ``binaries/x86_64-linux/<id>.so`` of an FMI 3.0 FMU
+    loader3: Path | None = None
 
 
 def _fmi_headers() -> Path:
@@ -72,8 +75,11 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     headers = _fmi_headers()
     if not (headers / "fmi2Functions.h").is_file():
         return give_up(f"no FMI 2.0 headers in {headers}")
+    if not (headers / "fmi3Functions.h").is_file():
+        return give_up(f"no FMI 3.0 headers in {headers}")
     work.mkdir(parents=True, exist_ok=True)
     loader, impl, embed = work / "loader.so", work / "impl.so", work / "embed.so"
+    loader3 = work / "loader3.so"
     worker = work / "worker"
     # no path of the build machine in the binaries (assert messages name their files)
     maps = [f"-ffile-prefix-map={NATIVE_SOURCE}=native", f"-ffile-prefix-map={include}=python",
@@ -81,8 +87,12 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
     common = ["-O2", "-Wall", "-Wextra", f"-I{NATIVE_SOURCE}", f"-I{headers}", "-pthread", *maps]
     flags = common + ["-shared", "-fPIC", "-fvisibility=hidden", "-Wl,-Bsymbolic"]
     steps = [
-        cmd0 + flags + [str(NATIVE_SOURCE / "fmi2_loader.c"), str(NATIVE_SOURCE / "fmi2_proxy.c"),
-                        "-o", str(loader), "-ldl"],
+        # one loader core, two faces (native/ccn_loader.h)
+        cmd0 + flags + [str(NATIVE_SOURCE / "ccn_loader.c"), str(NATIVE_SOURCE / "fmi2_face.c"),
+                        str(NATIVE_SOURCE / "fmi2_proxy.c"), "-o", str(loader), "-ldl"],
+        cmd0 + flags + ["-DCCN_FMI=3", str(NATIVE_SOURCE / "ccn_loader.c"),
+                        str(NATIVE_SOURCE / "fmi3_face.c"), str(NATIVE_SOURCE / "fmi2_face.c"),
+                        str(NATIVE_SOURCE / "fmi2_proxy.c"), "-o", str(loader3), "-ldl"],
         cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete", str(NATIVE_SOURCE / "fmi2_python.c"),
                         "-o", str(impl)],
         cmd0 + flags + [f"-I{include}", "-Wl,-z,nodelete", str(NATIVE_SOURCE / "fmi2_embed.c"),
@@ -104,7 +114,7 @@ def compile_native(work: Path, cc: str | None = None) -> NativeLayer | None:
             return give_up(f"{' '.join(cmd)} failed:\n{r.stderr.strip()}")
         if r.stderr.strip():                   # warnings: show them, the build goes on
             print(r.stderr.strip(), file=sys.stderr)
-    return NativeLayer(loader, impl, embed, worker, cmd0[0])
+    return NativeLayer(loader, impl, embed, worker, cmd0[0], loader3)
 
 
 def _libpython() -> str:

@@ -50,9 +50,10 @@ _LIBCOSIM = textwrap.dedent("""
 """)
 
 
-def check_ssp(path: Path) -> None:
+def check_ssp(path: Path, libcosim: bool = True) -> None:
     """Schema-validate the SSP, check its names against the FMUs (every FMU input and output
-    a connector, every connector unit in ``ssd:Units``), and load it in libcosim."""
+    a connector, every connector unit in ``ssd:Units``), and (``libcosim``) load it in
+    libcosim."""
     from fmpy.ssp.ssd import read_ssd
 
     from ..engine.system import load_system
@@ -87,6 +88,8 @@ def check_ssp(path: Path) -> None:
                                            "parameter of the FMU")
     finally:
         system.close()
+    if not libcosim:
+        return
     try:
         import libcosimpy  # noqa: F401
     except ImportError:

@@ -19,9 +19,41 @@ from typing import Callable, Protocol, Sequence
 
 from .hints import suggest
 
-__all__ = ["Slave", "SlaveError", "FMUSlave", "PythonSlave"]
+__all__ = ["Slave", "SlaveError", "FMUSlave", "FMU3Slave", "PythonSlave", "engine_type",
+           "fmi_version"]
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+#: an FMI 3.0 type in the engine's vocabulary (FMI 2.0's: "Real", "Integer", "Boolean",
+#: "String"), so that the layers above read FMI 2.0 and FMI 3.0 FMUs alike
+_ENGINE_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer",
+                 "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
+                 "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
+
+
+def engine_type(fmi_type: str) -> str:
+    """``fmi_type`` (FMI 2.0 or 3.0) as the engine names it: FMI 2.0's type names."""
+    return _ENGINE_TYPES.get(fmi_type, fmi_type)
+
+
+def fmi_version(fmu_path) -> str:
+    """The ``fmiVersion`` of the FMU file or unpacked folder ``fmu_path`` ("2.0" when it
+    cannot be read: opening it then reports the problem)."""
+    import re
+    from pathlib import Path
+
+    try:
+        p = Path(fmu_path)
+        if p.is_dir():
+            head = (p / "modelDescription.xml").read_bytes()[:2000]
+        else:
+            with zipfile.ZipFile(p) as z:
+                with z.open("modelDescription.xml") as f:
+                    head = f.read(2000)
+    except (OSError, KeyError, zipfile.BadZipFile, zlib.error, EOFError):
+        return "2.0"
+    m = re.search(rb'fmiVersion\s*=\s*["\']([^"\']+)', head)
+    return m.group(1).decode() if m else "2.0"
 
 
 class SlaveError(RuntimeError):
@@ -92,10 +124,16 @@ def _route_message(env, instance, status, category, message):
 
 class FMUSlave:
     """An FMI 2.0 co-simulation FMU through fmpy's ``FMU2Slave``, with logging on and the
-    last messages kept (they go into a :class:`SlaveError`)."""
+    last messages kept (they go into a :class:`SlaveError`). An FMI 3.0 FMU makes a
+    :class:`FMU3Slave` (fmpy's ``FMU3Slave``) instead, the same to its user."""
 
     #: how many messages a slave keeps (a bounded ring: a long run logs without growing)
     KEEP_MESSAGES = 256
+
+    def __new__(cls, name: str, fmu_path, logging: bool = True):
+        if cls is FMUSlave and fmi_version(fmu_path).startswith("3."):
+            cls = FMU3Slave
+        return super().__new__(cls)
 
     def __init__(self, name: str, fmu_path, logging: bool = True):
         self.name = name
@@ -111,6 +149,23 @@ class FMUSlave:
 
     def _open(self, fmu_path, logging: bool) -> None:
         from fmpy import read_model_description
+
+        try:
+            self._dir = str(_unpacked(fmu_path))
+            self.md = read_model_description(self._dir)
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as e:
+            raise ValueError(f"{fmu_path}: cannot unpack the FMU ({e})") from None
+        except Exception as e:  # noqa: BLE001 - fmpy's own errors for a bad description
+            raise ValueError(f"{fmu_path}: not a valid FMI {self.FMI} FMU "
+                             f"({' '.join(str(e).split())[:300]})") from None
+        self._vars = {v.name: v for v in self.md.modelVariables
+                      if v.causality != "independent"}
+        self._instantiate(logging)
+
+    #: the FMI version this class opens
+    FMI = "2.0"
+
+    def _instantiate(self, logging: bool) -> None:
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (
             FMU2Slave,
@@ -119,16 +174,6 @@ class FMUSlave:
             fmi2CallbackFunctions,
         )
         from fmpy.logging import addLoggerProxy
-
-        try:
-            self._dir = str(_unpacked(fmu_path))
-            self.md = read_model_description(self._dir)
-        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as e:
-            raise ValueError(f"{fmu_path}: cannot unpack the FMU ({e})") from None
-        except Exception as e:  # noqa: BLE001 - fmpy's own errors for a bad description
-            raise ValueError(f"{fmu_path}: not a valid FMI 2.0 FMU "
-                             f"({' '.join(str(e).split())[:300]})") from None
-        self._vars = {v.name: v for v in self.md.modelVariables}
 
         cb = fmi2CallbackFunctions()
         global _LOGGER
@@ -175,7 +220,7 @@ class FMUSlave:
 
     # -- variables ---------------------------------------------------------------------
     def variables(self) -> dict[str, tuple[str, str]]:
-        return {n: (v.causality, v.type) for n, v in self._vars.items()}
+        return {n: (v.causality, engine_type(v.type)) for n, v in self._vars.items()}
 
     def _var(self, name: str):
         try:
@@ -193,7 +238,7 @@ class FMUSlave:
         vrs = []
         for n in names:
             v = self._var(n)
-            if v.type != "Real":
+            if engine_type(v.type) != "Real":
                 raise TypeError(f"{self.name}.{n} is {v.type}, not Real")
             vrs.append(v.valueReference)
         return _Refs((fmi2ValueReference * len(vrs))(*vrs), len(vrs),
@@ -302,6 +347,112 @@ class FMUSlave:
             except Exception:  # noqa: BLE001
                 pass
         _BY_ENV.pop(getattr(self, "_env", 0), None)
+
+
+class FMU3Slave(FMUSlave):
+    """An FMI 3.0 co-simulation FMU through fmpy's ``FMU3Slave``: the same protocol as
+    :class:`FMUSlave` (Float64 variables are the engine's Reals; Int32 and UInt64 its
+    Integers). A step the FMU ends with ``terminateSimulation`` (a refusal of the model) is a
+    :class:`SlaveError` with status ``discard``, as an FMI 2.0 fmi2Discard is."""
+
+    FMI = "3.0"
+
+    def _instantiate(self, logging: bool) -> None:
+        from ctypes import c_double
+
+        from fmpy.fmi3 import FMU3Slave as Fmpy3
+        from fmpy.fmi3 import fmi3Boolean
+
+        me = weakref.ref(self)
+
+        def log(env, status, category, message):
+            slave = me()
+            if slave is not None:
+                slave._log(status, message)
+
+        self.fmu = Fmpy3(guid=self.md.guid, unzipDirectory=self._dir,
+                         modelIdentifier=self.md.coSimulation.modelIdentifier,
+                         instanceName=self.name)
+        self._call("instantiate", lambda: self.fmu.instantiate(loggingOn=logging,
+                                                              logMessage=log))
+        self._alive = True
+        self._c = self.fmu.component
+        fns = self.fmu._functions
+        self._set_real, self._get_real = fns["fmi3SetFloat64"], fns["fmi3GetFloat64"]
+        self._do_step = fns["fmi3DoStep"]
+        self._step_out = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), c_double())
+        self._step_refs = tuple(byref(x) for x in self._step_out)
+
+    def setup(self, start_time: float) -> None:
+        self._t = start_time           # FMI 3.0 takes it at fmi3EnterInitializationMode
+
+    def enter_initialization(self) -> None:
+        self._call("enter initialization",
+                   lambda: self.fmu.enterInitializationMode(startTime=self._t))
+
+    def _setter(self, v, name: str, value):
+        vr = [v.valueReference]
+        if v.type == "Float64":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"{self.name}.{name} is Float64, got {value!r}")
+            return lambda: self.fmu.setFloat64(vr, [float(value)])
+        if v.type in ("Int32", "UInt64"):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"{self.name}.{name} is {v.type}, got {value!r}")
+            lo, hi = (-2**31, 2**31) if v.type == "Int32" else (0, 2**64)
+            if not lo <= value < hi:
+                raise ValueError(f"{self.name}.{name} = {value} is outside the range of an "
+                                 f"FMI {v.type}")
+            setter = self.fmu.setInt32 if v.type == "Int32" else self.fmu.setUInt64
+            return lambda: setter(vr, [value])
+        if v.type == "Boolean":
+            if not isinstance(value, bool):
+                raise TypeError(f"{self.name}.{name} is Boolean, got {value!r}")
+            return lambda: self.fmu.setBoolean(vr, [value])
+        raise TypeError(f"{self.name}.{name} is {v.type}: not settable by the engine")
+
+    def set_reals(self, refs, values: Sequence[float]) -> None:
+        n = self._n_messages
+        buf = refs.values
+        buf[:] = values
+        status = self._set_real(self._c, refs.vrs, refs.n, buf, refs.n)
+        if status > 1:
+            self._fail("set inputs", status, n)
+
+    def get_reals(self, refs) -> list[float]:
+        n = self._n_messages
+        buf = refs.values
+        status = self._get_real(self._c, refs.vrs, refs.n, buf, refs.n)
+        if status > 1:
+            self._fail("get outputs", status, n)
+        return buf[:]
+
+    def step(self, t: float, h: float) -> None:
+        self._t = t
+        n = self._n_messages
+        status = self._do_step(self._c, t, h, True, *self._step_refs)
+        if status > 1:
+            self._fail(f"step from t = {t:.6g} s by {h:g} s", status, n)
+        if self._step_out[1].value:          # terminateSimulation: the model refused
+            self._fail(f"step from t = {t:.6g} s by {h:g} s (terminateSimulation at "
+                       f"{self._step_out[3].value:.6g} s)", 2, n)
+
+    def get_state(self):
+        return self._call("get FMU state", self.fmu.getFMUState)
+
+    def set_state(self, state) -> None:
+        self._call("set FMU state", lambda: self.fmu.setFMUState(state))
+
+    def free_state(self, state) -> None:
+        self._call("free FMU state", lambda: self.fmu.freeFMUState(state))
+
+    def serialize_state(self, state) -> bytes:
+        return bytes(self._call("serialize FMU state",
+                                lambda: self.fmu.serializeFMUState(state)))
+
+    def deserialize_state(self, data: bytes):
+        return self._call("deserialize FMU state",
+                          lambda: self.fmu.deserializeFMUState(bytes(data)))
 
 
 def _unpacked(fmu_path) -> str:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .hints import suggest
+from .slaves import engine_type
 from .ssv import read_parameter_set
 
 __all__ = ["System", "Component", "Connection", "Variable", "load_system",
@@ -105,9 +106,11 @@ class System:
             out = {}
             for name, comp in self.components.items():
                 for v in read_model_description(str(comp.fmu)).modelVariables:
+                    if v.causality == "independent":     # FMI 3.0's time
+                        continue
                     lo, hi = getattr(v, "min", None), getattr(v, "max", None)
                     out[f"{name}.{v.name}"] = Variable(
-                        name, v.name, v.causality, v.type, v.variability or "",
+                        name, v.name, v.causality, engine_type(v.type), v.variability or "",
                         getattr(v, "unit", None) or "", v.description or "", v.start,
                         None if lo in (None, "") else float(lo),
                         None if hi in (None, "") else float(hi))

@@ -1,5 +1,5 @@
 /* crane-cosim native FMI layer: the worker of an out-of-process FMU instance, installed as
- * binaries/linux64/<modelIdentifier>-worker (an executable; no Python symbols).
+ * binaries/<platform>/<modelIdentifier>-worker (an executable; no Python symbols).
  *
  * usage: <id>-worker crane-cosim-worker-1 LOADER FD
  *
@@ -128,7 +128,10 @@ static struct {
 
 static int bind_all(void *lib)
 {
-#define B(name) if (!(F.name = (name##TYPE *)dlsym(lib, #name))) return -1
+/* an FMI 2.0 FMU's loader exports the fmi2 functions; an FMI 3.0 FMU's carries them under
+ * the private prefix "crane_cosim_" (its FMI 2.0 face, for this worker: ccn_loader.h) */
+#define B(name) if (!(F.name = (name##TYPE *)dlsym(lib, #name)) &&                  \
+                   !(F.name = (name##TYPE *)dlsym(lib, "crane_cosim_" #name))) return -1
     B(fmi2Instantiate); B(fmi2FreeInstance); B(fmi2SetDebugLogging); B(fmi2SetupExperiment);
     B(fmi2EnterInitializationMode); B(fmi2ExitInitializationMode); B(fmi2Terminate);
     B(fmi2Reset); B(fmi2GetReal); B(fmi2GetInteger); B(fmi2GetBoolean); B(fmi2GetString);

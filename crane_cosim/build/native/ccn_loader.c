@@ -1,9 +1,8 @@
-/* crane-cosim native FMI layer, part 1 of 2: the loader, installed as
- * binaries/linux64/<modelIdentifier>.so. Written from the FMI 2.0 standard.
+/* crane-cosim native FMI layer: the loader core, compiled with one API face (fmi2_face.c or
+ * fmi3_face.c, see ccn_loader.h) into binaries/<platform>/<modelIdentifier>.so.
  *
- * It has no Python symbols, so any C host can dlopen() it. It exports every function of the
- * FMI 2.0 Co-Simulation API (and the common ones). fmi2GetTypesPlatform and fmi2GetVersion
- * are answered here; on the first fmi2Instantiate it reads resources/crane_cosim_python.cfg
+ * It has no Python symbols, so any C host can dlopen() it. On the first instantiation (of
+ * either face: ccn_core_open) it reads resources/crane_cosim_python.cfg
  * (the record of the Python that runs the model: for a portable FMU the embedded runtime in
  * resources/python, by relative paths; for a --host-python FMU the build's Python; the
  * environment variables below override it) and decides where the model runs:
@@ -49,8 +48,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "fmi2Functions.h"
-#include "ccn_api.h"
+#include "ccn_loader.h"
 #include "ccn_embed.h"
 #include "ccn_proxy.h"
 
@@ -80,24 +78,10 @@ typedef struct {
     int lib_env, home_env, path_env;   /* set by CRANE_COSIM_PYTHON_LIB, _HOME, _PATH */
 } config;
 
-static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards g_api */
-static const ccn_api *g_api;        /* set once the implementation has booted */
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;    /* guards ccn_g_api */
+const ccn_api *ccn_g_api;           /* set once the implementation has booted */
 
 static void anchor(void) {}
-
-static void report(const fmi2CallbackFunctions *cb, fmi2String instance, const char *fmt, ...)
-{
-    char msg[ERRLEN];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    if (cb && cb->logger)
-        cb->logger(cb->componentEnvironment, instance ? instance : "?", fmi2Error,
-                   "logStatusError", "%s", msg);
-    else
-        fprintf(stderr, "[%s] %s\n", instance ? instance : "?", msg);
-}
 
 static int is_file(const char *p)
 {
@@ -112,7 +96,7 @@ static int exists(const char *p)
 }
 
 /* the folder of this library and its model identifier (file name without ".so") */
-static int locate_self(char *dir, size_t ndir, char *id, size_t nid)
+int ccn_locate_self(char *dir, size_t ndir, char *id, size_t nid)
 {
     Dl_info info;
     char real[PATH_MAX];
@@ -146,7 +130,7 @@ static int hexval(char c)
 
 /* a file URI ("file:///p", "file://localhost/p", "file:/p") or a plain absolute path to a
  * path without trailing slash; -1 if it is neither */
-static int uri_to_path(const char *uri, char *out, size_t n)
+int ccn_uri_to_path(const char *uri, char *out, size_t n)
 {
     const char *p = uri;
     if (!uri || !*uri) return -1;
@@ -516,7 +500,7 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
         embed_path[PATH_MAX + 300];
     config cfg;
     memset(&cfg, 0, sizeof cfg);
-    if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
+    if (ccn_locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
         snprintf(err, n, "the FMU's native FMI layer cannot locate its own library file");
         return NULL;
     }
@@ -532,7 +516,7 @@ static const ccn_api *load_implementation(const char *resources, char *guid, siz
 
     snprintf(impl_path, sizeof impl_path, "%s/%s%s", bindir, id, CCN_IMPL_SUFFIX);
     if (!is_file(impl_path))                  /* the host copied the loader elsewhere */
-        snprintf(impl_path, sizeof impl_path, "%s/../binaries/linux64/%s%s", resources, id,
+        snprintf(impl_path, sizeof impl_path, "%s/../binaries/" CCN_PLATFORM "/%s%s", resources, id,
                  CCN_IMPL_SUFFIX);
     snprintf(embed_path, sizeof embed_path, "%.*s%s", (int)(strlen(impl_path) -
              strlen(CCN_IMPL_SUFFIX)), impl_path, CCN_EMBED_SUFFIX);
@@ -650,146 +634,41 @@ out:
     return api;
 }
 
-/* ---- the FMI 2.0 API ---------------------------------------------------------------- */
+/* ---- the core's entry for the faces ------------------------------------------------ */
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn)
+const ccn_api *ccn_core_open(const char *resources, const char *guid, const char *fn,
+                             char *err, size_t n)
 {
-    char resources[PATH_MAX], err[ERRLEN] = "";
-    if (uri_to_path(fmuResourceLocation, resources, sizeof resources) != 0) {
-        char bindir[PATH_MAX], id[256];
-        if (fmuResourceLocation && *fmuResourceLocation) {
-            report(functions, instanceName, "fmi2Instantiate: cannot use the resource "
-                   "location '%s' (a file: URI is needed)", fmuResourceLocation);
-            return NULL;
-        }
-        if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
-            report(functions, instanceName, "fmi2Instantiate: no resource location given");
-            return NULL;
-        }
-        snprintf(resources, sizeof resources, "%s/../../resources", bindir);
-    }
-    /* the GUID recorded in the resources named by this call, read at every call: a wrong
-     * folder is refused here and leaves nothing behind for later instantiations */
+    /* the GUID (instantiation token) recorded in the resources named by this call, read at
+     * every call: a wrong folder is refused here and leaves nothing behind for later
+     * instantiations */
     config rec;
-    char cfg_path[PATH_MAX + 64];
+    char cfg_path[PATH_MAX + 64], e[ERRLEN] = "";
     memset(&rec, 0, sizeof rec);
     snprintf(cfg_path, sizeof cfg_path, "%s/%s", resources, CCN_CONFIG_FILE);
-    if (read_config(cfg_path, resources, &rec, err, sizeof err) != 0) {
-        report(functions, instanceName, "fmi2Instantiate: %s", err);
+    if (read_config(cfg_path, resources, &rec, e, sizeof e) != 0) {
+        snprintf(err, n, "%s: %s", fn, e);
         return NULL;
     }
     free_config(&rec);
-    if (rec.guid[0] && fmuGUID && strcmp(fmuGUID, rec.guid) != 0) {
-        report(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match this "
-               "FMU's '%s' (recorded in %s)", fmuGUID, rec.guid, cfg_path);
+    if (rec.guid[0] && guid && strcmp(guid, rec.guid) != 0) {
+        snprintf(err, n, "%s: %s '%s' does not match this FMU's '%s' (recorded in %s)", fn,
+                 CCN_GUID_NAME, guid, rec.guid, cfg_path);
         return NULL;
     }
-    char guid[128] = "";
+    char g[128] = "";
     pthread_mutex_lock(&g_lock);
-    const ccn_api *api = g_api;
+    const ccn_api *api = ccn_g_api;
     pthread_mutex_unlock(&g_lock);
     if (!api) {           /* not under g_lock: boot() may wait for the GIL (Python hosts) */
-        api = load_implementation(resources, guid, sizeof guid, err, sizeof err);
+        api = load_implementation(resources, g, sizeof g, e, sizeof e);
         if (!api) {
-            report(functions, instanceName, "fmi2Instantiate: %s", err);
+            snprintf(err, n, "%s: %s", fn, e);
             return NULL;
         }
         pthread_mutex_lock(&g_lock);
-        g_api = api;
+        ccn_g_api = api;
         pthread_mutex_unlock(&g_lock);
     }
-    char id[256], bindir[PATH_MAX];
-    if (locate_self(bindir, sizeof bindir, id, sizeof id) != 0) {
-        report(functions, instanceName, "fmi2Instantiate: cannot locate the FMU's library");
-        return NULL;
-    }
-    return api->instantiate(instanceName, fmuType, resources, id, functions, visible,
-                            loggingOn);
+    return api;
 }
-
-/* every other call goes to the implementation; without one there can be no component */
-#define FORWARD(name, member, params, args)                                              \
-    fmi2Status name params                                                               \
-    {                                                                                    \
-        const ccn_api *api = g_api;                                                      \
-        if (!api || !c) return fmi2Error;                                                \
-        return api->member args;                                                         \
-    }
-
-void fmi2FreeInstance(fmi2Component c)
-{
-    const ccn_api *api = g_api;
-    if (api && c) api->freeInstance(c);      /* refuses what is not a live instance */
-}
-
-FORWARD(fmi2SetDebugLogging, setDebugLogging,
-        (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]), (c, on, n, cats))
-FORWARD(fmi2SetupExperiment, setupExperiment,
-        (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
-         fmi2Boolean stopDef, fmi2Real stop), (c, tolDef, tol, start, stopDef, stop))
-FORWARD(fmi2EnterInitializationMode, enterInitializationMode, (fmi2Component c), (c))
-FORWARD(fmi2ExitInitializationMode, exitInitializationMode, (fmi2Component c), (c))
-FORWARD(fmi2Terminate, terminate, (fmi2Component c), (c))
-FORWARD(fmi2Reset, reset, (fmi2Component c), (c))
-FORWARD(fmi2GetReal, getReal,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
-FORWARD(fmi2GetInteger, getInteger,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
-        (c, vr, n, v))
-FORWARD(fmi2GetBoolean, getBoolean,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
-        (c, vr, n, v))
-FORWARD(fmi2GetString, getString,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
-        (c, vr, n, v))
-FORWARD(fmi2SetReal, setReal,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
-        (c, vr, n, v))
-FORWARD(fmi2SetInteger, setInteger,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
-        (c, vr, n, v))
-FORWARD(fmi2SetBoolean, setBoolean,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
-        (c, vr, n, v))
-FORWARD(fmi2SetString, setString,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
-        (c, vr, n, v))
-FORWARD(fmi2GetFMUstate, getFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
-FORWARD(fmi2SetFMUstate, setFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
-FORWARD(fmi2FreeFMUstate, freeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
-FORWARD(fmi2SerializedFMUstateSize, serializedFMUstateSize,
-        (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size))
-FORWARD(fmi2SerializeFMUstate, serializeFMUstate,
-        (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size), (c, s, b, size))
-FORWARD(fmi2DeSerializeFMUstate, deSerializeFMUstate,
-        (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s), (c, b, size, s))
-FORWARD(fmi2GetDirectionalDerivative, getDirectionalDerivative,
-        (fmi2Component c, const fmi2ValueReference u[], size_t nu,
-         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]),
-        (c, u, nu, z, nz, dv, dz))
-FORWARD(fmi2SetRealInputDerivatives, setRealInputDerivatives,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
-         const fmi2Real v[]), (c, vr, n, order, v))
-FORWARD(fmi2GetRealOutputDerivatives, getRealOutputDerivatives,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
-         fmi2Real v[]), (c, vr, n, order, v))
-FORWARD(fmi2DoStep, doStep,
-        (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (c, t, h, noSetPrior))
-FORWARD(fmi2CancelStep, cancelStep, (fmi2Component c), (c))
-FORWARD(fmi2GetStatus, getStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v),
-        (c, k, v))
-FORWARD(fmi2GetRealStatus, getRealStatus,
-        (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v))
-FORWARD(fmi2GetIntegerStatus, getIntegerStatus,
-        (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v))
-FORWARD(fmi2GetBooleanStatus, getBooleanStatus,
-        (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))
-FORWARD(fmi2GetStringStatus, getStringStatus,
-        (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
