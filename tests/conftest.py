@@ -19,6 +19,15 @@ def fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def fmus3(fmus, tmp_path_factory):
+    """The FMI 3.0 Crane.fmu, Wind.fmu, CraneWind.fmu and their SSPs, made once per session
+    from the session's FMI 2.0 build (``fmu_host.build_fmus3``)."""
+    import fmu_host
+
+    return fmu_host.build_fmus3(fmus, tmp_path_factory.mktemp("fmus3"))
+
+
+@pytest.fixture(scope="session")
 def ssp(fmus):
     """The session's CraneWind.ssp, as a command-line word."""
     return str(fmus["SSP"])

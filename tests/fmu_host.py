@@ -49,6 +49,26 @@ def build_fmus(out: Path) -> dict[str, Path]:
             "CraneWind": out / "CraneWind.fmu", "SSP1": out / "CraneWindOne.ssp"}
 
 
+def build_fmus3(fmus: dict[str, Path], out: Path) -> dict[str, Path]:
+    """The FMI 3.0 FMUs and SSPs of the session's FMI 2.0 build ``fmus``: ``fmi3/`` beside
+    them when that build made them (``build_fmus.py --fmi 2 --fmi 3``), else made from them
+    by the build's own step (:func:`crane_cosim.build.fmi3_from_fmi2`, a few seconds) into
+    ``out/fmi3/``, in its own process. Keys as :func:`build_fmus`'s."""
+    here = fmus["Crane"].parent / "fmi3"
+    if not (here / "CraneWind.ssp").is_file():
+        r = subprocess.run([sys.executable, "-c", "import sys; from pathlib import Path; "
+                            "from crane_cosim.build import fmi3_from_fmi2; "
+                            "fmi3_from_fmi2(Path(sys.argv[1]), Path(sys.argv[2]), check=False, "
+                            "quiet=True)", str(fmus["Crane"].parent), str(out)],
+                           capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            raise RuntimeError(f"the FMI 3.0 build failed:\n{r.stdout}\n{r.stderr}")
+        here = out / "fmi3"
+    return {"Crane": here / "Crane.fmu", "Wind": here / "Wind.fmu",
+            "CraneWind": here / "CraneWind.fmu", "SSP": here / "CraneWind.ssp",
+            "SSP1": here / "CraneWindOne.ssp"}
+
+
 #: the command line, run as a user would (in a fresh process; ``python -m crane_cosim.cli``
 #: is the console script's ``entry()``)
 EXE = [sys.executable, "-m", "crane_cosim.cli"]
@@ -183,6 +203,8 @@ def cleanup():
 # --- the C host ----------------------------------------------------------------------------
 
 C_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
+#: the FMI 3.0 C host (``tests/c_host/fmi3_host.c``, written against the FMI 3.0 headers)
+C_HOST3 = C_HOST.with_name("fmi3_host.c")
 #: everything the C host gets from its environment: no LD_PRELOAD, no PYTHONHOME, no
 #: PYTHONPATH. The FMU's native FMI layer finds and loads the Python it was built with.
 C_ENV = {"PATH": "/usr/bin:/bin"}
@@ -195,8 +217,9 @@ C_CASES = {
 }
 
 
-def compile_c_host(out_dir: Path) -> Path:
-    """``tests/c_host/fmi2_host.c`` compiled into ``out_dir`` (skips without gcc)."""
+def compile_c_host(out_dir: Path, source: Path = C_HOST) -> Path:
+    """``tests/c_host/fmi2_host.c`` (or ``source``: ``C_HOST3``) compiled into ``out_dir``
+    (skips without gcc)."""
     import pytest
 
     gcc = shutil.which("gcc")
@@ -205,8 +228,8 @@ def compile_c_host(out_dir: Path) -> Path:
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
-    exe = out_dir / "fmi2_host"
-    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(C_HOST),
+    exe = out_dir / source.stem
+    r = subprocess.run([gcc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(source),
                         "-ldl"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     return exe

@@ -89,7 +89,8 @@ def test_the_wheel_is_a_platform_wheel_carrying_the_built_fmus(installed):
                    "crane_cosim/_ssp/SystemStructure.ssd",
                    "crane_cosim/_ssp/paper-wind-10t.wind.ssv",
                    "crane_cosim/_ssp/calibrated/paper-fit.crane.ssv",
-                   "crane_cosim/build/native/fmi2_loader.c", "crane_cosim/build/native/ccn_api.h",
+                   "crane_cosim/build/native/ccn_loader.c", "crane_cosim/build/native/ccn_api.h",
+                   "crane_cosim/build/native/fmi3_face.c",
                    "crane_fmu/crane_slave.py", "wind_fmu/wind_slave.py",
                    "crane_cosim_fmi/slave.py", "crane_drives/__init__.py",
                    "crane_cosim/cli/__init__.py", "crane_cosim/engine/execution.py"):

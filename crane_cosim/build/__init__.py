@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_all"]
+__all__ = ["main", "build_all", "fmi3_from_fmi2"]
 
 
 def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = False,
@@ -156,6 +156,27 @@ def _build_fmi3(out: Path, built: dict, native, check: bool, progress) -> dict[s
             with progress.stage(f"fmi3/{ssp.name}: check"):
                 check_ssp(ssp, libcosim=False)      # libcosim imports FMI 1.0 and 2.0 only
     return {f"{k}@3": v for k, v in {**done, **packs}.items()}
+
+
+def fmi3_from_fmi2(fmi2: Path, out: Path, check: bool = True,
+                   quiet: bool = False) -> dict[str, Path]:
+    """The FMI 3.0 FMUs and SSPs of an existing FMI 2.0 build in the folder ``fmi2`` (the
+    FMUs of it that are there, built with the native layer of these sources) into
+    ``out/fmi3/``: the same step as ``--fmi 3``, without building the FMI 2.0 FMUs again."""
+    from .native import compile_native
+    from .progress import Progress
+    from .sources import FMUS
+
+    built = {n: Path(fmi2) / f"{n}.fmu" for n in FMUS if (Path(fmi2) / f"{n}.fmu").is_file()}
+    progress = Progress(1 + len(built) * (1 + check) + 2 * (1 + check), quiet=quiet)
+    with tempfile.TemporaryDirectory(prefix="crane_cosim_native_") as work:
+        with progress.stage("native FMI layer: compile"):
+            native = compile_native(Path(work))
+        if native is None:
+            raise RuntimeError("the native FMI layer could not be compiled: no FMI 3.0 FMU")
+        done = _build_fmi3(Path(out), built, native, check, progress)
+    progress.done(f"built {', '.join(p.name for p in done.values())} into {out}/fmi3")
+    return done
 
 
 def add_fmi_argument(ap) -> None:
