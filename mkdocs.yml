@@ -24,6 +24,7 @@ nav:
   - The FMUs: fmus.md
   - CraneWind.fmu (coupled): cranewind.md
   - FMU metadata and SSP sets: fmus-metadata.md
+  - FMI 3.0 FMUs: fmi3.md
   - Master and scripting: master.md
   - Examples: examples.md
   - Faults: faults.md

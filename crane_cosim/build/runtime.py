@@ -465,7 +465,7 @@ def collect_runtime(work: Path, found: Found) -> Runtime:
         f"home={RUNTIME_DIR}",
         # leaves first: a library is loaded after those it needs
         *[f"preload={lib}/{n}" for n in reversed(list(deps))],
-        # the manifest the loader checks before it loads anything (fmi2_loader.c
+        # the manifest the loader checks before it loads anything (ccn_loader.c
         # check_manifest): every file with its size and CRC-32 (zlib's, as a zip's)
         *[f"file={len(data)} {zlib.crc32(data):08x} {rel}"
           for rel, data in sorted(rt_files.items())],

@@ -16,8 +16,10 @@ def _cmd_build(a) -> int:
 
     from ..build.cache import ARTEFACTS, ensure_build
 
-    if a.rebuild:
-        return subprocess.call([sys.executable, "-m", "crane_cosim.build", "--out", a.out])
+    fmi = [f"--fmi={v}" for v in (getattr(a, "fmi", None) or [])]
+    if a.rebuild or fmi not in ([], ["--fmi=2"]):    # FMI 3.0: a fresh build into --out
+        return subprocess.call([sys.executable, "-m", "crane_cosim.build", "--out", a.out,
+                                *fmi])
     try:
         ssp, built = ensure_build()
     except RuntimeError as e:
@@ -92,6 +94,9 @@ def add_parsers(sub) -> None:
     b.add_argument("--rebuild", action="store_true",
                    help="build into --out afresh instead of reusing the build of the same "
                         "inputs (the cache's, or the one the wheel ships)")
+    from ..build import add_fmi_argument
+
+    add_fmi_argument(b)
     b.set_defaults(func=_cmd_build)
     c = sub.add_parser("cache", help="print where the cached SSP is (--build: build it)")
     c.add_argument("--build", action="store_true", help="build it if it is missing")

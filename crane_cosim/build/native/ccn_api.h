@@ -1,7 +1,9 @@
 /* The private interface between the two halves of crane-cosim's native FMI layer
  * (see README.md in this folder):
  *
- *   binaries/linux64/<modelIdentifier>.so         fmi2_loader.c: no Python symbols, exports
+ *   binaries/linux64/<modelIdentifier>.so         ccn_loader.c + fmi2_face.c (or fmi3_face.c
+ *                                                 in binaries/x86_64-linux/ of an FMI 3.0 FMU,
+ *                                                 ccn_loader.h): no Python symbols, exports
  *                                                 the FMI 2.0 Co-Simulation API
  *   binaries/linux64/<modelIdentifier>-python.so  fmi2_python.c: the FMI calls on the Python
  *                                                 slave; exports only CCN_API_SYMBOL

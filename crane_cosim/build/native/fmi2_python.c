@@ -1,6 +1,6 @@
 /* crane-cosim native FMI layer, part 2 of 2: the FMI 2.0 Co-Simulation calls on a pythonfmu
  * slave object, installed as binaries/linux64/<modelIdentifier>-python.so and loaded by the
- * loader (fmi2_loader.c) once Python's symbols are in the process. Written from the FMI 2.0
+ * loader (ccn_loader.c) once Python's symbols are in the process. Written from the FMI 2.0
  * standard; it drives the same slave object pythonfmu's builder packages
  * (resources/slavemodule.txt names the module, the class is the model identifier, created
  * with instance_name=, resources=, visible=).

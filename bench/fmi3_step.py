@@ -1,0 +1,164 @@
+"""Benchmark: per-step cost of the FMI 3.0 FMUs against the FMI 2.0 ones in the same host.
+
+Issue 25's target: the FMI 3.0 FMU's per-step cost within 5 % of the FMI 2.0 FMU's.
+
+* fmpy (one Python process holding both instances): ``set inputs + doStep + get outputs``
+  through the FMUs' C functions with preallocated ctypes arrays, as the master's hot path
+  calls them (``fmi2SetReal/fmi2DoStep/fmi2GetReal`` against
+  ``fmi3SetFloat64/fmi3DoStep/fmi3GetFloat64``); the two interfaces alternate block by
+  block, so a load change of the machine hits both alike; median over the blocks;
+* the C hosts (``tests/c_host/fmi2_host.c`` and ``fmi3_host.c``, compiled here; no Python in
+  their environment): their ``us_per_step`` (set inputs + doStep), runs alternating.
+
+Run: ``python build_fmus.py --fmi 2 --fmi 3 && python bench/fmi3_step.py [--fmus build]``
+(the FMI 3.0 FMUs in ``FMUS/fmi3/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_RUN = textwrap.dedent("""
+    import json, sys, time
+    from ctypes import byref, c_double, c_int, c_uint32, c_bool
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+    p2, p3, h, n, blocks = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), \\
+        int(sys.argv[5])
+
+    def open_(path, cls):
+        md = read_model_description(path)
+        s = cls(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.modelName,
+                instanceName="bench")
+        s.instantiate()
+        ins = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+        outs = [v.valueReference for v in md.modelVariables
+                if v.causality == "output" and v.type in ("Real", "Float64")]
+        return md, s, ins, outs
+
+    md2, s2, ins, outs = open_(p2, FMU2Slave)
+    md3, s3, ins3, outs3 = open_(p3, FMU3Slave)
+    assert (ins, outs) == (ins3, outs3)
+    wind = md2.modelName == "Wind"
+    u = [120.0, 60.0] if wind else [0.0314, 0.0, 0.0, 8.1, 4.7, 8.1, 4.7]
+    s2.setupExperiment(startTime=0.0); s2.enterInitializationMode(); s2.exitInitializationMode()
+    s3.enterInitializationMode(startTime=0.0); s3.exitInitializationMode()
+    vin = (c_uint32 * len(ins))(*ins); vout = (c_uint32 * len(outs))(*outs)
+    uin = (c_double * len(ins))(*u); yout = (c_double * len(outs))()
+    f2, f3 = s2._functions, s3._functions
+    set2, step2, get2 = f2["fmi2SetReal"], f2["fmi2DoStep"], f2["fmi2GetReal"]
+    set3, step3, get3 = f3["fmi3SetFloat64"], f3["fmi3DoStep"], f3["fmi3GetFloat64"]
+    c2, c3 = s2.component, s3.component
+    flags = [c_bool(), c_bool(), c_bool(), c_double()]
+    refs = [byref(x) for x in flags]
+    ni, no = len(ins), len(outs)
+    k2 = k3 = 0
+    t2, t3 = [], []
+
+    def run2():
+        global k2
+        t0 = time.perf_counter()
+        for _ in range(n):
+            set2(c2, vin, ni, uin); step2(c2, k2 * h, h, 1); get2(c2, vout, no, yout)
+            k2 += 1
+        return (time.perf_counter() - t0) / n * 1e6
+
+    def run3():
+        global k3
+        t0 = time.perf_counter()
+        for _ in range(n):
+            set3(c3, vin, ni, uin, ni); step3(c3, k3 * h, h, True, *refs)
+            get3(c3, vout, no, yout, no)
+            k3 += 1
+        return (time.perf_counter() - t0) / n * 1e6
+
+    run2(); run3()                                   # warm-up
+    for b in range(blocks):
+        if b % 2:
+            t3.append(run3()); t2.append(run2())
+        else:
+            t2.append(run2()); t3.append(run3())
+    assert not flags[1].value
+    print(json.dumps({"fmi2": t2, "fmi3": t3, "n_in": ni, "n_out": no}))
+""")
+
+#: the C hosts' arguments: the crane slews, the wind gets its heights (as tests/fmu_host.py)
+C_CASES = {"Crane": ({"slew.rate.cmd": 0.03}, ["slew.angle"]),
+           "Wind": ({"head.height": 120.0, "payload.height": 60.0}, ["head.vel.x"])}
+
+
+def c_hosts(fmus: Path, fmus3: Path, work: Path, runs: int, n: int) -> dict:
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        return {}
+    import fmpy
+    from fmpy import extract, read_model_description
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    exes = {}
+    for v in ("fmi2", "fmi3"):
+        exes[v] = work / f"{v}_host"
+        subprocess.run([gcc, "-O2", f"-I{headers}", "-o", str(exes[v]),
+                        str(ROOT / "tests" / "c_host" / f"{v}_host.c"), "-ldl"], check=True)
+    out = {}
+    for name, (ins, outs) in C_CASES.items():
+        times = {"fmi2": [], "fmi3": []}
+        dirs = {v: extract(str(p / f"{name}.fmu"), unzipdir=str(work / v / name))
+                for v, p in (("fmi2", fmus), ("fmi3", fmus3))}
+        md = read_model_description(dirs["fmi2"])
+        vr = {v.name: str(v.valueReference) for v in md.modelVariables}
+        args = [a for k, x in ins.items() for a in ("u", vr[k], repr(x))]
+        args += [a for k in outs for a in ("o", vr[k])]
+        for r in range(runs):
+            for v in (("fmi2", "fmi3") if r % 2 == 0 else ("fmi3", "fmi2")):
+                p = subprocess.run([str(exes[v]), dirs[v], name, md.guid, str(n), "0.01",
+                                    *args], capture_output=True, text=True,
+                                   env={"PATH": "/usr/bin:/bin"}, check=True)
+                times[v] += [float(ln.split()[1]) for ln in p.stdout.splitlines()
+                             if ln.startswith("us_per_step")]
+        out[name] = times
+    return out
+
+
+def line(what: str, t2: list[float], t3: list[float]) -> str:
+    m2, m3 = statistics.median(t2), statistics.median(t3)
+    ratio = m3 / m2
+    verdict = "met" if ratio <= 1.05 else "NOT met"
+    return (f"{what:34} FMI 2.0 {m2:7.1f} us  FMI 3.0 {m3:7.1f} us  ratio {ratio:5.3f} "
+            f"(target <= 1.05: {verdict})")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fmus", type=Path, default=ROOT / "build",
+                    help="the FMI 2.0 FMUs (their FMI 3.0 ones in FMUS/fmi3/)")
+    ap.add_argument("--steps", type=int, default=500, help="steps per block")
+    ap.add_argument("--blocks", type=int, default=20, help="blocks per interface")
+    args = ap.parse_args()
+    fmus, fmus3 = args.fmus, args.fmus / "fmi3"
+    print(f"python {sys.version.split()[0]}; h = 10 ms; medians")
+    for name in ("Crane", "Wind"):
+        r = subprocess.run([sys.executable, "-c", _RUN, str(fmus / f"{name}.fmu"),
+                            str(fmus3 / f"{name}.fmu"), "0.01", str(args.steps),
+                            str(args.blocks)], capture_output=True, text=True, check=True)
+        m = json.loads(r.stdout.strip().splitlines()[-1])
+        print(line(f"{name}.fmu fmpy ({m['n_in']} in/{m['n_out']} out)", m["fmi2"],
+                   m["fmi3"]))
+    with tempfile.TemporaryDirectory(prefix="bench-fmi3-") as work:
+        for name, t in c_hosts(fmus, fmus3, Path(work), runs=6, n=1000).items():
+            print(line(f"{name}.fmu C host (set + doStep)", t["fmi2"], t["fmi3"]))
+
+
+if __name__ == "__main__":
+    main()
