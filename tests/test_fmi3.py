@@ -179,6 +179,26 @@ def test_the_c_hosts_give_bitwise_equal_outputs_and_misuse_leaves_the_fmu_usable
     assert all(math.isfinite(float(v)) for v in values.values())
 
 
+def test_out_of_process_the_fmi3_face_gives_the_same_bits(hosts, unzipped3):
+    """CRANE_COSIM_OUT_OF_PROCESS=1: the instance is the core's worker process (which calls
+    the FMU library's FMI 2.0 face under its private prefix); the same outputs, misuse and
+    state round trip as in process."""
+    n, params, inputs = C_CASES["Wind"]
+    u = unzipped3["Wind"]
+    outputs = ["head.vel.x", "payload.vel.y"]
+    _, lines, inproc = run_c_host3(hosts, u, 100, params, inputs, outputs)
+    env, hosts.env = hosts.env, {**hosts.env, "CRANE_COSIM_OUT_OF_PROCESS": "1"}
+    try:
+        r, lines, values = run_c_host3(hosts, u, 100, params, inputs, outputs,
+                                       ["--misuse", "--state"])
+    finally:
+        hosts.env = env
+    assert r.returncode == 0 and lines[-1] == "done rc 0", r.stdout + r.stderr[-3000:]
+    assert "the model runs out of process" in r.stderr
+    assert {ln.split()[2] for ln in lines if ln.startswith("misuse ")} == {str(ERROR)}
+    assert "state bitwise 1" in lines and values == inproc
+
+
 def test_a_refusal_ends_the_c_hosts_run_with_terminate_simulation_at_the_last_good_time(
         hosts, unzipped3, fmus):
     """luff.rate.cmd = 0.5 rad/s raises the boom until the model refuses a step; the FMI 3.0

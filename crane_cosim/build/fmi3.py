@@ -5,7 +5,8 @@ differ in anything but the interface: the same resources (packages, compiled hot
 embedded runtime, the Python record) and the same implementation library
 (``<id>-python.so``, the native layer's instance core), under ``binaries/x86_64-linux/``;
 the loader is the FMI 3.0 one (the loader core with the ``fmi3Functions`` face,
-``native/fmi3_face.c``), the model description FMI 3.0's
+``native/fmi3_face.c``; the core's libraries and worker are this build's native layer,
+which the FMI 2.0 FMU of the same build carries too), the model description FMI 3.0's
 (:mod:`.fmi3_model_description`), and ``resources/crane_cosim_fmi3.cfg`` records the
 variables' FMI 3.0 types for the face.
 """
@@ -20,7 +21,7 @@ import zipfile
 from pathlib import Path
 
 from .fmi3_model_description import PLATFORM, TYPES_RECORD, model_description3, types_record
-from .native import NativeLayer
+from .native import EMBED_SUFFIX, IMPL_SUFFIX, WORKER_SUFFIX, NativeLayer
 
 __all__ = ["fmi3_fmu", "check_fmu3", "FMI3_FOLDER"]
 
@@ -41,6 +42,11 @@ def fmi3_fmu(fmu2: Path, target: Path, native: NativeLayer) -> Path:
         if f"binaries/linux64/{model_id}-python.so" not in zin.namelist():
             raise RuntimeError(f"{fmu2.name} has no native FMI layer (built with "
                                "--stock-binary?): no FMI 3.0 FMU can be made of it")
+        # the native layer of this build: the FMI 3.0 loader and the core's libraries and
+        # worker (the FMI 2.0 FMU of the same build carries the same core)
+        ours = {f"{model_id}.so": native.loader3, f"{model_id}{IMPL_SUFFIX}": native.impl,
+                f"{model_id}{EMBED_SUFFIX}": native.embed,
+                f"{model_id}{WORKER_SUFFIX}": native.worker}
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = target.with_suffix(".fmu.tmp")
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
@@ -53,8 +59,7 @@ def fmi3_fmu(fmu2: Path, target: Path, native: NativeLayer) -> Path:
                     if len(parts) < 3 or parts[1] != "linux64":
                         continue                 # (pythonfmu's stock win64 DLL: FMI 2.0)
                     name = "/".join(["binaries", PLATFORM, *parts[2:]])
-                    data = (native.loader3.read_bytes() if parts[2] == f"{model_id}.so"
-                            else zin.read(item))
+                    data = ours[parts[2]].read_bytes() if parts[2] in ours else zin.read(item)
                 else:
                     name, data = item.filename, zin.read(item)
                 info = zipfile.ZipInfo(name, item.date_time)

@@ -182,7 +182,10 @@ int main(int argc, char **argv)
 
     void *lib = dlopen(argv[2], RTLD_NOW | RTLD_LOCAL);
     const char *load_error = lib ? NULL : dlerror();
-    if (lib && bind_all(lib) != 0) load_error = "it lacks FMI 2.0 functions";
+    if (lib && bind_all(lib) != 0) {        /* never call what is not bound */
+        load_error = "it lacks FMI 2.0 functions";
+        lib = NULL;
+    }
 
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c = NULL;
