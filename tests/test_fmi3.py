@@ -67,6 +67,11 @@ def test_the_fmi3_fmu_validates_and_declares_the_fmi2_variables_in_fmi3_types(fm
                if sv.get("causality") == "output"]
     assert [int(o.get("valueReference")) for o in r3.find("ModelStructure")
             if o.tag == "Output"] == outputs
+    from crane_cosim.build.runtime import fmu_info
+
+    info = fmu_info(fmus3[name])                    # crane-cosim fmu-info
+    assert "FMI 3.0" in info["model"] and r2.get("guid") in info["model"]
+    assert info["glibc"].endswith("(x86_64-linux)") and info["runtime"] == "portable"
 
 
 # --- the paper cases through the master (fmpy's FMU2Slave and FMU3Slave) ------------------

@@ -495,7 +495,9 @@ def fmu_info(path) -> dict[str, str]:
                 if line and not line.startswith("#") and "=" in line:
                     k, _, v = line.partition("=")
                     rec.setdefault(k, []).append(v)
-        elf = [n for n in names if n.startswith(("binaries/linux64/", "resources/"))
+        platform = ("x86_64-linux" if md.get("fmiVersion", "").startswith("3.")   # FMI 3.0
+                    else "linux64")
+        elf = [n for n in names if n.startswith((f"binaries/{platform}/", "resources/"))
                and (n.endswith((".so", "-worker")) or ".so." in n)]
         glibc = glibc_minimum(z.read(n) for n in elf)
         unpacked = sum(i.file_size for i in z.infolist())
@@ -525,13 +527,14 @@ def fmu_info(path) -> dict[str, str]:
     return {
         "file": str(path),
         "model": f"{md.get('modelName', '?')} (modelIdentifier {mid}, FMI "
-                 f"{md.get('fmiVersion', '?')}, guid {md.get('guid', '?')})",
+                 f"{md.get('fmiVersion', '?')}, guid "
+                 f"{md.get('guid', md.get('instantiationToken', '?'))})",
         "runtime": kind,
         "python": python,
         "numpy": numpy,
         "size": f"{path.stat().st_size / 1e6:.1f} MB zipped, {unpacked / 1e6:.1f} MB unpacked"
                 + (f" (runtime {runtime / 1e6:.1f} MB)" if runtime else ""),
-        "glibc": f">= {glibc} (linux64)" if glibc else "unknown",
+        "glibc": f">= {glibc} ({platform})" if glibc else "unknown",
         "mode": mode,
         "here": (f"Python {here}: " + ("in process" if ver == here or not rec
                                         else "out of process")),
