@@ -3,6 +3,7 @@
 Issue 25's target: the FMI 3.0 FMU's per-step cost within 5 % of the FMI 2.0 FMU's.
 
 * fmpy (one Python process holding both instances): ``set inputs + doStep + get outputs``
+  (CPU time of the calling thread, so that other processes' load counts least)
   through the FMUs' C functions with preallocated ctypes arrays, as the master's hot path
   calls them (``fmi2SetReal/fmi2DoStep/fmi2GetReal`` against
   ``fmi3SetFloat64/fmi3DoStep/fmi3GetFloat64``); the two interfaces alternate block by
@@ -30,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 _RUN = textwrap.dedent("""
     import json, sys, time
-    from ctypes import byref, c_double, c_int, c_uint32, c_bool
+    from ctypes import c_double, c_int, c_uint32, c_bool
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
@@ -58,30 +59,36 @@ _RUN = textwrap.dedent("""
     uin = (c_double * len(ins))(*u); yout = (c_double * len(outs))()
     f2, f3 = s2._functions, s3._functions
     set2, step2, get2 = f2["fmi2SetReal"], f2["fmi2DoStep"], f2["fmi2GetReal"]
-    set3, step3, get3 = f3["fmi3SetFloat64"], f3["fmi3DoStep"], f3["fmi3GetFloat64"]
+    set3, get3 = f3["fmi3SetFloat64"], f3["fmi3GetFloat64"]
+    # as the master calls it (crane_cosim.engine.slaves.FMU3Slave): the result pointers as
+    # addresses of preallocated values
+    from ctypes import CFUNCTYPE, addressof, c_void_p, cast
+    step3 = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_bool, c_void_p, c_void_p,
+                      c_void_p, c_void_p)(cast(f3["fmi3DoStep"], c_void_p).value)
     c2, c3 = s2.component, s3.component
     flags = [c_bool(), c_bool(), c_bool(), c_double()]
-    refs = [byref(x) for x in flags]
+    refs = [addressof(x) for x in flags]
     ni, no = len(ins), len(outs)
     k2 = k3 = 0
     t2, t3 = [], []
+    clock = time.thread_time        # CPU time of this thread: the machine's load aside
 
     def run2():
         global k2
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(n):
             set2(c2, vin, ni, uin); step2(c2, k2 * h, h, 1); get2(c2, vout, no, yout)
             k2 += 1
-        return (time.perf_counter() - t0) / n * 1e6
+        return (clock() - t0) / n * 1e6
 
     def run3():
         global k3
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(n):
             set3(c3, vin, ni, uin, ni); step3(c3, k3 * h, h, True, *refs)
             get3(c3, vout, no, yout, no)
             k3 += 1
-        return (time.perf_counter() - t0) / n * 1e6
+        return (clock() - t0) / n * 1e6
 
     run2(); run3()                                   # warm-up
     for b in range(blocks):
@@ -121,7 +128,7 @@ def c_hosts(fmus: Path, fmus3: Path, work: Path, runs: int, n: int) -> dict:
         args = [a for k, x in ins.items() for a in ("u", vr[k], repr(x))]
         args += [a for k in outs for a in ("o", vr[k])]
         for r in range(runs):
-            for v in (("fmi2", "fmi3") if r % 2 == 0 else ("fmi3", "fmi2")):
+            for v in (("fmi2", "fmi3") if r % 2 == 0 else ("fmi3", "fmi2")):   # pairs
                 p = subprocess.run([str(exes[v]), dirs[v], name, md.guid, str(n), "0.01",
                                     *args], capture_output=True, text=True,
                                    env={"PATH": "/usr/bin:/bin"}, check=True)
@@ -132,11 +139,14 @@ def c_hosts(fmus: Path, fmus3: Path, work: Path, runs: int, n: int) -> dict:
 
 
 def line(what: str, t2: list[float], t3: list[float]) -> str:
+    """Medians, and the median of the ratios of neighbouring measurements (FMI 3.0 over
+    FMI 2.0, taken one right after the other: what a drifting load of the machine changes
+    least), judged against the target."""
     m2, m3 = statistics.median(t2), statistics.median(t3)
-    ratio = m3 / m2
-    verdict = "met" if ratio <= 1.05 else "NOT met"
-    return (f"{what:34} FMI 2.0 {m2:7.1f} us  FMI 3.0 {m3:7.1f} us  ratio {ratio:5.3f} "
-            f"(target <= 1.05: {verdict})")
+    paired = statistics.median(b / a for a, b in zip(t2, t3))
+    verdict = "met" if paired <= 1.05 else "NOT met"
+    return (f"{what:34} FMI 2.0 {m2:7.1f} us  FMI 3.0 {m3:7.1f} us  paired ratio "
+            f"{paired:5.3f} (target <= 1.05: {verdict})")
 
 
 def main():

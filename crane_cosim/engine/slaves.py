@@ -358,7 +358,7 @@ class FMU3Slave(FMUSlave):
     FMI = "3.0"
 
     def _instantiate(self, logging: bool) -> None:
-        from ctypes import c_double
+        from ctypes import CFUNCTYPE, addressof, c_bool, c_double, c_int, cast
 
         from fmpy.fmi3 import FMU3Slave as Fmpy3
         from fmpy.fmi3 import fmi3Boolean
@@ -379,9 +379,13 @@ class FMU3Slave(FMUSlave):
         self._c = self.fmu.component
         fns = self.fmu._functions
         self._set_real, self._get_real = fns["fmi3SetFloat64"], fns["fmi3GetFloat64"]
-        self._do_step = fns["fmi3DoStep"]
+        # fmi3DoStep with its four result pointers passed as addresses of preallocated
+        # values (ctypes checks no pointer type per call: the hot path converts nothing)
+        proto = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_bool, c_void_p, c_void_p,
+                          c_void_p, c_void_p)
+        self._do_step = proto(cast(fns["fmi3DoStep"], c_void_p).value)
         self._step_out = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), c_double())
-        self._step_refs = tuple(byref(x) for x in self._step_out)
+        self._step_refs = tuple(addressof(x) for x in self._step_out)
 
     def setup(self, start_time: float) -> None:
         self._t = start_time           # FMI 3.0 takes it at fmi3EnterInitializationMode

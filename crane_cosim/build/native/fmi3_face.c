@@ -67,11 +67,11 @@ typedef struct face {
     size_t ntypes;
     int early_return_allowed;
     int users;                          /* calls under way (atomic) */
+    /* the fmi3 function under way: names the core's getters and setters in its messages
+     * (fmi2GetInteger is fmi3GetInt32 or fmi3GetUInt64); calls on one instance from
+     * several threads at once could only mislabel a message */
+    const char *calling;
 } face;
-
-/* the fmi3 function under way in this thread: names the core's getters and setters in its
- * messages (fmi2GetInteger is fmi3GetInt32 or fmi3GetUInt64) */
-static __thread const char *t_calling;
 
 /* ---- the registry of live instances ---- */
 static pthread_mutex_t g_reg = PTHREAD_MUTEX_INITIALIZER;
@@ -124,13 +124,12 @@ static face *enter(fmi3Instance instance, const char *fn)
                 instance);
         return NULL;
     }
-    t_calling = fn;
+    f->calling = fn;
     return f;
 }
 
 static void leave(face *f)
 {
-    t_calling = NULL;
     __atomic_sub_fetch(&f->users, 1, __ATOMIC_ACQ_REL);
 }
 
@@ -159,7 +158,7 @@ static const struct { const char *fmi2, *fmi3; } STATES[] = {
 
 /* the core's message in FMI 3.0's words: fmi2 function names (a getter's or setter's by
  * the function under way), status and state names */
-static void translate(const char *in, char *out, size_t n)
+static void translate(const char *t_calling, const char *in, char *out, size_t n)
 {
     size_t k = 0;
     const char *p = in;
@@ -212,10 +211,11 @@ static void translate(const char *in, char *out, size_t n)
 }
 
 static void emit(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, const char *name,
-                 fmi3Status status, const char *category, const char *text)
+                 const char *calling, fmi3Status status, const char *category,
+                 const char *text)
 {
     char msg[2 * CCN_ERRLEN];
-    translate(text, msg, sizeof msg);
+    translate(calling, text, msg, sizeof msg);
     if (log)
         log(env, status, category ? category : "logStatusError", msg);
     else if (status >= fmi3Warning)
@@ -232,8 +232,8 @@ static void face_logger(fmi2ComponentEnvironment env, fmi2String instanceName,
     va_start(ap, message);
     vsnprintf(text, sizeof text, message ? message : "", ap);
     va_end(ap);
-    emit(f ? f->log : NULL, f ? f->env : NULL, instanceName, (fmi3Status)status, category,
-         text);
+    emit(f ? f->log : NULL, f ? f->env : NULL, instanceName, f ? f->calling : NULL,
+         (fmi3Status)status, category, text);
 }
 
 static void say(face *f, fmi3Status status, const char *fmt, ...)
@@ -243,8 +243,8 @@ static void say(face *f, fmi3Status status, const char *fmt, ...)
     va_start(ap, fmt);
     vsnprintf(text, sizeof text, fmt, ap);
     va_end(ap);
-    emit(f->log, f->env, f->name, status, status >= fmi3Error ? "logStatusError"
-                                                              : "logStatusWarning", text);
+    emit(f->log, f->env, f->name, f->calling, status,
+         status >= fmi3Error ? "logStatusError" : "logStatusWarning", text);
 }
 
 /* ---- the type record ---- */
@@ -355,7 +355,7 @@ static fmi3Instance refuse_kind(fmi3String instanceName, fmi3InstanceEnvironment
 {
     char text[256];
     snprintf(text, sizeof text, "%s: this FMU supports Co-Simulation only", fn);
-    emit(log, env, instanceName, fmi3Error, "logStatusError", text);
+    emit(log, env, instanceName, NULL, fmi3Error, "logStatusError", text);
     return NULL;
 }
 
@@ -441,11 +441,10 @@ fmi3Instance fmi3InstantiateCoSimulation(
         return NULL;
     }
     f->api = api;
-    t_calling = FN;
+    f->calling = FN;
     f->core = api->instantiate(instanceName, fmi2CoSimulation, resources, id, &f->cb,
                                visible ? fmi2True : fmi2False,
                                loggingOn ? fmi2True : fmi2False);
-    t_calling = NULL;
     if (!f->core || reg_add(f) != 0) {
         if (f->core) api->freeInstance(f->core);
         free_face(f);
@@ -466,9 +465,8 @@ void fmi3FreeInstance(fmi3Instance instance)
     }
     while (__atomic_load_n(&f->users, __ATOMIC_ACQUIRE) > 0)    /* calls under way */
         sched_yield();
-    t_calling = "fmi3FreeInstance";
+    f->calling = "fmi3FreeInstance";
     f->api->freeInstance(f->core);
-    t_calling = NULL;
     free_face(f);
 }
 
