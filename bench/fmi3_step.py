@@ -8,8 +8,8 @@ Issue 25's target: the FMI 3.0 FMU's per-step cost within 5 % of the FMI 2.0 FMU
   calls them (``fmi2SetReal/fmi2DoStep/fmi2GetReal`` against
   ``fmi3SetFloat64/fmi3DoStep/fmi3GetFloat64``); the two interfaces alternate block by
   block, so a load change of the machine hits both alike; median over the blocks;
-* the C hosts (``tests/c_host/fmi2_host.c`` and ``fmi3_host.c``, compiled here; no Python in
-  their environment): their ``us_per_step`` (set inputs + doStep), runs alternating.
+* a C host (``bench/c/fmi_pair.c``, compiled here; no Python in its environment) holding
+  both instances in one process: the same step, alternating blocks, CPU time of the thread.
 
 Run: ``python build_fmus.py --fmi 2 --fmi 3 && python bench/fmi3_step.py [--fmus build]``
 (the FMI 3.0 FMUs in ``FMUS/fmi3/``).
@@ -100,40 +100,41 @@ _RUN = textwrap.dedent("""
     print(json.dumps({"fmi2": t2, "fmi3": t3, "n_in": ni, "n_out": no}))
 """)
 
-#: the C hosts' arguments: the crane slews, the wind gets its heights (as tests/fmu_host.py)
-C_CASES = {"Crane": ({"slew.rate.cmd": 0.03}, ["slew.angle"]),
-           "Wind": ({"head.height": 120.0, "payload.height": 60.0}, ["head.vel.x"])}
+#: the C host's inputs: the crane slews, the wind gets its heights (as tests/fmu_host.py);
+#: every Real output is read
+C_CASES = {"Crane": {"slew.rate.cmd": 0.03},
+           "Wind": {"head.height": 120.0, "payload.height": 60.0}}
 
 
-def c_hosts(fmus: Path, fmus3: Path, work: Path, runs: int, n: int) -> dict:
+def c_host(fmus: Path, fmus3: Path, work: Path, blocks: int, steps: int) -> dict:
+    """``bench/c/fmi_pair.c``: one C process, no Python in its environment, holding both
+    instances (the first boots the embedded runtime, the second uses it), alternating
+    blocks, CPU time of the thread."""
     gcc = shutil.which("gcc")
     if gcc is None:
         return {}
     import fmpy
     from fmpy import extract, read_model_description
 
-    headers = Path(fmpy.__file__).parent / "c-code"
-    exes = {}
-    for v in ("fmi2", "fmi3"):
-        exes[v] = work / f"{v}_host"
-        subprocess.run([gcc, "-O2", f"-I{headers}", "-o", str(exes[v]),
-                        str(ROOT / "tests" / "c_host" / f"{v}_host.c"), "-ldl"], check=True)
+    exe = work / "fmi_pair"
+    subprocess.run([gcc, "-O2", f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-o", str(exe),
+                    str(ROOT / "bench" / "c" / "fmi_pair.c"), "-ldl"], check=True)
     out = {}
-    for name, (ins, outs) in C_CASES.items():
-        times = {"fmi2": [], "fmi3": []}
-        dirs = {v: extract(str(p / f"{name}.fmu"), unzipdir=str(work / v / name))
-                for v, p in (("fmi2", fmus), ("fmi3", fmus3))}
-        md = read_model_description(dirs["fmi2"])
+    for name, ins in C_CASES.items():
+        d2 = extract(str(fmus / f"{name}.fmu"), unzipdir=str(work / "fmi2" / name))
+        d3 = extract(str(fmus3 / f"{name}.fmu"), unzipdir=str(work / "fmi3" / name))
+        md = read_model_description(d2)
         vr = {v.name: str(v.valueReference) for v in md.modelVariables}
         args = [a for k, x in ins.items() for a in ("u", vr[k], repr(x))]
-        args += [a for k in outs for a in ("o", vr[k])]
-        for r in range(runs):
-            for v in (("fmi2", "fmi3") if r % 2 == 0 else ("fmi3", "fmi2")):   # pairs
-                p = subprocess.run([str(exes[v]), dirs[v], name, md.guid, str(n), "0.01",
-                                    *args], capture_output=True, text=True,
-                                   env={"PATH": "/usr/bin:/bin"}, check=True)
-                times[v] += [float(ln.split()[1]) for ln in p.stdout.splitlines()
-                             if ln.startswith("us_per_step")]
+        args += [a for v in md.modelVariables if v.causality == "output" and v.type == "Real"
+                 for a in ("o", str(v.valueReference))]
+        p = subprocess.run([str(exe), d2, d3, name, md.guid, str(blocks), str(steps), *args],
+                           capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
+                           check=True)
+        times = {"fmi2": [], "fmi3": []}
+        for ln in p.stdout.splitlines():
+            k, v = ln.split()
+            times[k].append(float(v))
         out[name] = times
     return out
 
@@ -166,8 +167,8 @@ def main():
         print(line(f"{name}.fmu fmpy ({m['n_in']} in/{m['n_out']} out)", m["fmi2"],
                    m["fmi3"]))
     with tempfile.TemporaryDirectory(prefix="bench-fmi3-") as work:
-        for name, t in c_hosts(fmus, fmus3, Path(work), runs=6, n=1000).items():
-            print(line(f"{name}.fmu C host (set + doStep)", t["fmi2"], t["fmi3"]))
+        for name, t in c_host(fmus, fmus3, Path(work), args.blocks, args.steps).items():
+            print(line(f"{name}.fmu C host", t["fmi2"], t["fmi3"]))
 
 
 if __name__ == "__main__":
