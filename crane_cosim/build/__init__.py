@@ -124,7 +124,9 @@ def build_all(out: Path, names=None, check: bool = True, stock_binary: bool = Fa
         if check:
             with progress.stage("CraneWindOne.ssp: check"):
                 check_ssp(one)
-    progress.done(f"built {', '.join(p.name for p in built.values())} into {out}")
+    names = [str(p.relative_to(final)) if p.is_relative_to(final) else p.name
+             for p in built.values()]
+    progress.done(f"built {', '.join(names)} into {final}")
     return built
 
 
