@@ -184,8 +184,9 @@ def fmi3_from_fmi2(fmi2: Path, out: Path, check: bool = True,
 def add_fmi_argument(ap) -> None:
     """The ``--fmi`` option of ``build_fmus.py`` and ``crane-cosim build``."""
     ap.add_argument("--fmi", type=int, choices=(2, 3), action="append",
-                    help="the FMI version to build, 2 (default) or 3 (FMI 3.0 Co-Simulation "
-                         "FMUs and SSPs into OUT/fmi3/); repeat for both: --fmi 2 --fmi 3")
+                    help="the FMI version to build: 2 (the default) or 3 (FMI 3.0 "
+                         "Co-Simulation FMUs and their SSPs into OUT/fmi3/); given twice, "
+                         "both")
 
 
 def main(argv=None) -> int:
