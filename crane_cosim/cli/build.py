@@ -18,7 +18,7 @@ def _cmd_build(a) -> int:
     import shutil
     from pathlib import Path
 
-    from ..build import build_argv, is_default_build
+    from ..build import KEY_FILE, build_argv, is_default_build
     from ..build.cache import ARTEFACTS, ensure_build
     from ..build.sources import FMUS
     from ..engine.files import writable_folder
@@ -37,7 +37,7 @@ def _cmd_build(a) -> int:
         return 1
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    for name in ARTEFACTS:
+    for name in (*ARTEFACTS, KEY_FILE) if (ssp.parent / KEY_FILE).is_file() else ARTEFACTS:
         src, dst = ssp.parent / name, out / name
         if not (dst.is_file() and filecmp.cmp(src, dst, shallow=False)):
             tmp = dst.with_name(dst.name + ".tmp")
