@@ -91,13 +91,13 @@ def test_read_write_refuse_and_subscribe(ssp, tmp_path):
             assert eu.UnitId == opcua.unit_id("C81") and eu.DisplayName.Text == "rad"
             eu = await (await rate.get_child("0:EngineeringUnits")).read_value()
             assert eu.UnitId == opcua.unit_id("2A")
-            assert await wd.read_value() == 1.0                   # no command yet
+            assert await wd.read_value() is True                  # no command yet
             # a write to a state node: BadNotWritable, the value untouched
             with pytest.raises(ua.UaStatusCodeError) as e:
                 await rate.write_value(ua.DataValue(ua.Variant(1.0, ua.VariantType.Double)))
             assert e.value.code == ua.StatusCodes.BadNotWritable
             with pytest.raises(ua.UaStatusCodeError) as e:
-                await wd.write_value(ua.DataValue(ua.Variant(0.0, ua.VariantType.Double)))
+                await wd.write_value(ua.DataValue(ua.Variant(False, ua.VariantType.Boolean)))
             assert e.value.code == ua.StatusCodes.BadNotWritable
             # a non-finite command: refused, never reaches the FMU
             with pytest.raises(ua.UaStatusCodeError) as e:
@@ -126,7 +126,7 @@ def test_read_write_refuse_and_subscribe(ssp, tmp_path):
                         and len({n for n, _ in got}) == len(states)):
                     break
                 await asyncio.sleep(0.05)
-            assert await wd.read_value() == 0.0                   # fed by OPC UA writes
+            assert await wd.read_value() is False                 # fed by OPC UA writes
             t_seen = await t_node.read_value()
             await sub.delete()
             return t_write, t_seen, swings, rates, got
@@ -356,3 +356,206 @@ def test_bad_status_and_out_of_range_writes_are_refused(ssp, tmp_path):
     assert bench.stats()["opcua"]["refused_writes"] == len(codes)
     cmd = read_csv(tmp_path / "hil-paper-slew-50t.csv")["crane.slew.rate.cmd"]
     assert set(np.unique(cmd)) <= {0.0, 0.01}
+
+
+def _client_cert(folder, name, uri, days=30):
+    """A self-signed OPC UA client application certificate made with ``cryptography``
+    (RSA 2048, SubjectAltName URI, client-auth): ``(cert.der, key.pem)``."""
+    import datetime as dt
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import rsa
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
+    subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
+    now = dt.datetime.now(dt.timezone.utc)
+    cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
+            .public_key(key.public_key()).serial_number(x509.random_serial_number())
+            .not_valid_before(now - dt.timedelta(days=1))
+            .not_valid_after(now + dt.timedelta(days=days))
+            .add_extension(x509.SubjectAlternativeName([x509.UniformResourceIdentifier(uri)]),
+                           critical=False)
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=True,
+                                         key_encipherment=True, data_encipherment=True,
+                                         key_agreement=False, key_cert_sign=False,
+                                         crl_sign=False, encipher_only=False,
+                                         decipher_only=False), critical=True)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]),
+                           critical=False)
+            .sign(key, hashes.SHA256()))
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    der, pem = folder / f"{name}.der", folder / f"{name}.key.pem"
+    der.write_bytes(cert.public_bytes(serialization.Encoding.DER))
+    pem.write_bytes(key.private_bytes(serialization.Encoding.PEM,
+                                      serialization.PrivateFormat.TraditionalOpenSSL,
+                                      serialization.NoEncryption()))
+    return der, pem, cert
+
+
+def test_timestamps_analog_items_flags_build_info_and_trust(ssp, tmp_path):
+    """Issue 24, on one secured bench with ``--opcua-trust DIR`` (one bench start for all):
+
+    * only a client certificate found in DIR opens a session; another one (right password
+      and all) is refused with BadCertificateUntrusted and the bench says so in one line;
+      the trusted certificate under another application URI is refused too;
+    * every value has a SourceTimestamp (the wall-clock start of its frame, as the CSV's
+      ``wall_clock`` records it: within one frame) and a ServerTimestamp no earlier than it
+      and no later than the client's read;
+    * measurements are AnalogItemType with EURange = the FMU's declared min/max (open:
+      -/+inf) and EngineeringUnits; the watchdog is a Boolean (TwoStateDiscreteType), the
+      status an Int32; BuildInfo names the product and its version."""
+    import datetime as dt
+    import importlib.metadata as md
+
+    from crane_cosim.engine.system import load_system
+
+    declared = load_system(ssp).variables()
+    users = tmp_path / "users"
+    users.write_text(f"op:{opcua.hash_password('s3cret')}\n")
+    trust = tmp_path / "trust"
+    good = _client_cert(tmp_path / "good", "trusted-client", "urn:crane-cosim:test:good")
+    bad = _client_cert(tmp_path / "bad", "stranger", "urn:crane-cosim:test:bad")
+    trust.mkdir()
+    (trust / "trusted-client.der").write_bytes(good[0].read_bytes())
+    bench = OpcuaBench(ssp, tmp_path, "--opcua-users", str(users), "--opcua-cert",
+                       str(tmp_path / "pki"), "--opcua-trust", str(trust),
+                       "--max-overruns", "0")                      # (a loaded machine)
+    FACTOR, FRAME = 4.0, 0.01
+    MEASURED = ("crane.slew.rate.cmd", "crane.hoist.rate.cmd", "crane.payload.swing.x",
+                "crane.rope.tension", "crane.payload.offset", "wind.head.speed")
+
+    def client(cert, uri):
+        der, pem, _ = cert
+        c = Client(bench.url, timeout=10)
+        c.application_uri = uri
+        c.set_user("op")
+        c.set_password("s3cret")
+        return c, f"Basic256Sha256,SignAndEncrypt,{der},{pem}"
+
+    async def refused(cert, uri):
+        c, sec = client(cert, uri)
+        await c.set_security_string(sec)
+        async with c:
+            return await c.get_node("ns=2;s=bench.time").read_value()
+
+    async def session():
+        c, sec = client(good, "urn:crane-cosim:test:good")
+        await c.set_security_string(sec)
+        async with c:
+            out = {"samples": []}
+            t_node = c.get_node("ns=2;s=bench.time")
+            swing = c.get_node("ns=2;s=crane.payload.swing.x")
+            for _ in range(6):
+                dv = await t_node.read_data_value()
+                sw = await swing.read_data_value()
+                after = dt.datetime.now(dt.timezone.utc)
+                out["samples"].append((dv.Value.Value, dv.SourceTimestamp, dv.ServerTimestamp,
+                                       after, sw.SourceTimestamp, sw.ServerTimestamp))
+                await asyncio.sleep(0.1)
+            analog = ua.NodeId(ua.ObjectIds.AnalogItemType)
+            for name in MEASURED:
+                node = c.get_node(f"ns=2;s={name}")
+                assert await node.read_type_definition() == analog, name
+                assert await node.read_data_type() == ua.NodeId(ua.ObjectIds.Double), name
+                rng = await (await node.get_child("0:EURange")).read_value()
+                eu = await (await node.get_child("0:EngineeringUnits")).read_value()
+                out[name] = (rng.Low, rng.High, eu.UnitId, eu.DisplayName.Text, eu.NamespaceUri)
+            wd = c.get_node("ns=2;s=bench.watchdog")
+            st = c.get_node("ns=2;s=bench.status")
+            out["wd"] = (await wd.read_data_value(), await wd.read_data_type(),
+                         await wd.read_type_definition(),
+                         (await (await wd.get_child("0:TrueState")).read_value()).Text)
+            out["st"] = (await st.read_data_value(), await st.read_data_type())
+            out["build"] = await c.get_node(
+                ua.ObjectIds.Server_ServerStatus_BuildInfo).read_value()
+            return out
+
+    try:
+        assert any("1 trusted client certificate(s)" in ln for ln in bench.lines), bench.lines
+        got = run_client(session())
+        with pytest.raises(ua.UaStatusCodeError) as e:
+            run_client(refused(bad, "urn:crane-cosim:test:bad"), timeout=30)
+        assert e.value.code == ua.StatusCodes.BadCertificateUntrusted, repr(e.value)
+        with pytest.raises(ua.UaStatusCodeError) as e:
+            run_client(refused(good, "urn:crane-cosim:test:other"), timeout=30)
+        assert e.value.code == ua.StatusCodes.BadCertificateUriInvalid, repr(e.value)
+        bench.p.send_signal(signal.SIGINT)
+        assert bench.wait() == 130, bench.stderr
+    finally:
+        bench.kill()
+    refusals = [ln for ln in bench.stdout.splitlines() if "refused" in ln]
+    assert any("CN=stranger" in ln and "BadCertificateUntrusted" in ln for ln in refusals), \
+        bench.stdout
+    assert not any("trusted-client" in ln and "Untrusted" in ln for ln in refusals)
+    # timestamps against the bench's own record of its frames
+    d = read_csv(tmp_path / "hil-paper-slew-50t.csv")
+    frame_wall = FRAME / FACTOR
+    times = [s[0] for s in got["samples"]]
+    assert times == sorted(times) and len(set(times)) > 1             # the clock advanced
+    for t, src, srv, after, sw_src, sw_srv in got["samples"]:
+        assert None not in (src, srv, sw_src, sw_srv)
+        k = int(np.argmin(np.abs(d["time"] - t)))
+        assert abs(d["time"][k] - t) < 1e-9, t                         # a recorded frame
+        assert abs(src.timestamp() - d["wall_clock"][k]) <= frame_wall, (t, src)
+        assert src <= srv <= after                                     # written, then read
+        assert sw_src <= sw_srv <= after
+    for name in MEASURED:
+        lo, hi, unit_id, text, uri = got[name]
+        v = declared[name]
+        assert lo == (v.min if v.min is not None else -np.inf), name
+        assert hi == (v.max if v.max is not None else np.inf), name
+        assert text == v.unit and unit_id == opcua.unit_id(opcua.UNECE[v.unit]), name
+        assert uri == "http://www.opcfoundation.org/UA/units/un/cefact"
+    assert got["crane.slew.rate.cmd"][:2] == (-3.0, 3.0)               # as the FMU declares
+    assert got["crane.payload.swing.x"][:3] == (-np.inf, np.inf, opcua.unit_id("C81"))  # rad
+    assert got["crane.rope.tension"][2] == opcua.unit_id("NEW")        # N
+    wd_dv, wd_type, wd_def, true_state = got["wd"]
+    assert wd_dv.Value.VariantType == ua.VariantType.Boolean and wd_dv.Value.Value is True
+    assert wd_type == ua.NodeId(ua.ObjectIds.Boolean)
+    assert wd_def == ua.NodeId(ua.ObjectIds.TwoStateDiscreteType) and true_state
+    st_dv, st_type = got["st"]
+    assert st_dv.Value.VariantType == ua.VariantType.Int32 and st_dv.Value.Value == 0
+    assert st_type == ua.NodeId(ua.ObjectIds.Int32)
+    b = got["build"]
+    assert b.ProductName == "crane-cosim" and b.ProductUri == "urn:crane-cosim"
+    assert b.SoftwareVersion == md.version("crane-cosim") and "FreeOpcUa" not in (
+        b.ManufacturerName + b.ProductName)
+    assert b.BuildDate.year >= 2024
+
+
+@pytest.mark.parametrize("files, words", [
+    ({}, ["no certificate"]),
+    ({"junk.der": b"not a certificate"}, ["junk.der", "not a DER"]),
+    ({"cert.pem": b"-----BEGIN CERTIFICATE-----\nAAAA\n-----END CERTIFICATE-----\n"},
+     ["cert.pem", "not a PEM"]),
+])
+def test_trust_folder_problems_in_process(tmp_path, files, words):
+    """check_security (before anything binds) names the trust folder's problem."""
+    users = tmp_path / "users"
+    users.write_text(f"op:{opcua.hash_password('s3cret')}\n")
+    trust = tmp_path / "trust"
+    trust.mkdir()
+    for name, data in files.items():
+        (trust / name).write_bytes(data)
+    url = "opc.tcp://127.0.0.1:4840/crane-cosim"
+    with pytest.raises(ValueError) as e:
+        opcua.check_security(opcua.OpcuaConfig(url, users=str(users), trust=str(trust)))
+    msg = str(e.value)
+    assert msg.startswith("--opcua-trust") and all(w in msg for w in words), msg
+    assert "\n" not in msg
+    with pytest.raises(ValueError, match="--opcua-trust needs --opcua-users"):
+        opcua.check_security(opcua.OpcuaConfig(url, trust=str(trust)))
+
+
+def test_trust_folder_problem_exits_2_before_binding(ssp, tmp_path):
+    users = tmp_path / "users"
+    users.write_text(f"op:{opcua.hash_password('s3cret')}\n")
+    (tmp_path / "trust").mkdir()
+    (tmp_path / "trust" / "junk.der").write_bytes(b"not a certificate")
+    msg = _refused(ssp, tmp_path, "--opcua", "opc.tcp://127.0.0.1:4840/crane-cosim",
+                   "--opcua-users", str(users), "--opcua-trust", str(tmp_path / "trust"))
+    assert "junk.der" in msg and "not a DER" in msg

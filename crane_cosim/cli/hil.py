@@ -28,14 +28,16 @@ def _cmd_hil(a) -> int:
         plot=not a.no_plots, faults=a.faults, checkpoint=a.checkpoint,
         peers=[p for item in a.peer or [] for p in names(item)], insecure=a.insecure,
         realtime=_realtime(a))
-    if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert):
-        raise UsageError("--opcua-rate, --opcua-users and --opcua-cert need --opcua URL")
+    if a.opcua is None and (a.opcua_rate is not None or a.opcua_users or a.opcua_cert
+                            or a.opcua_trust):
+        raise UsageError("--opcua-rate, --opcua-users, --opcua-cert and --opcua-trust need "
+                         "--opcua URL")
     if a.opcua is not None:
         from ..hil.opcua import OpcuaConfig
 
         # with a users file the OPC UA endpoint is secure; --insecure then concerns UDP only
         opts.opcua = OpcuaConfig(a.opcua, a.opcua_rate, a.opcua_users, a.opcua_cert,
-                                 a.insecure and not a.opcua_users)
+                                 a.insecure and not a.opcua_users, a.opcua_trust)
     if not a.describe:
         from ..engine.files import writable_file, writable_folder
 
@@ -135,6 +137,9 @@ def add_parsers(sub) -> None:
     h.add_argument("--opcua-cert", metavar="DIR",
                    help="where the server certificate is kept (generated on first use; "
                         "default: the users file's folder)")
+    h.add_argument("--opcua-trust", metavar="DIR",
+                   help="with --opcua-users: accept only client certificates found in DIR "
+                        "(.der or .pem files); default: any client certificate")
     h.add_argument("--insecure", action="store_true",
                    help="serve off loopback without security: the UDP command port (with "
                         "--peer) and, without --opcua-users, OPC UA (anonymous)")

@@ -387,7 +387,8 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
         extra.append(("wall_clock", lambda t: pacer.last_start_wall_ns * 1e-9))
         observers = []
         if opts.opcua is not None:
-            b.server = _opcua_server(opts, table, bench_value, flags, out)
+            b.server = _opcua_server(opts, table, bench_value, flags, out, system, pacer,
+                                     mapped)
             b.server.publisher.columns = [mapped.get(n, n) for n in b.server.publisher.columns]
             # a write out of range: BadOutOfRange, as a datagram's drop
             b.server.ranges = dict(zip(opts.commands, source.ranges))
@@ -412,17 +413,26 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
     return b
 
 
-def _opcua_server(opts, table, bench_value, flags, out):
-    from .opcua import ALWAYS, OpcuaServer
+def _opcua_server(opts, table, bench_value, flags, out, system, pacer, mapped=None):
+    from .opcua import ALWAYS, OpcuaServer, data_type
 
     names = list(dict.fromkeys([*opts.commands, *opts.states, *ALWAYS]))
     units = {**{n: (u, d) for n, (c, u, d, *_r) in table.items()},
              "bench.time": ("s", "simulation time of the last frame")}
-    signals = [(n, *units[n], n in opts.commands) for n in names]
+    variables = system.variables()          # the declared min/max: the nodes' EURange
+    mapped = mapped or {}
+
+    def bounds(n):
+        v = variables.get(mapped.get(n, n))
+        return (v.min, v.max) if v is not None else (None, None)
+
+    signals = [(n, *units[n], n in opts.commands, *bounds(n), data_type(n, flags))
+               for n in names]
     rate = opts.opcua.rate
     period = 1.0 / rate if rate else opts.frame / opts.factor
     server = OpcuaServer(opts.opcua, signals, period, out)
-    server.publisher = _Publisher(server, names, bench_value, set(flags) | {"bench.time"})
+    server.publisher = _Publisher(server, names, bench_value, set(flags) | {"bench.time"},
+                                  lambda: pacer.last_start_wall_ns)
     return server
 
 
@@ -495,13 +505,14 @@ class _Clock:
 
 
 class _Publisher:
-    """Observer (every frame): the OPC UA snapshot (commands, states, bench nodes) into the
-    server's single-slot mailbox."""
+    """Observer (every frame): the OPC UA snapshot (commands, states, bench nodes) and the
+    wall-clock time its frame started (the values' SourceTimestamp) into the server's
+    single-slot mailbox."""
 
-    def __init__(self, server, names, bench, local):
+    def __init__(self, server, names, bench, local, wall_ns):
         from .bridge import BENCH_SIGNALS
 
-        self.server, self.names, self.bench = server, names, bench
+        self.server, self.names, self.bench, self.wall_ns = server, names, bench, wall_ns
         local = set(local) | set(BENCH_SIGNALS)
         self.columns = [n for n in names if n not in local]
         self._fmu = [i for i, n in enumerate(names) if n not in local]
@@ -521,7 +532,7 @@ class _Publisher:
         row, bench = self.row, self.bench
         for i, n in self._local:
             row[i] = bench(n)
-        self.server.publish(tuple(row))
+        self.server.publish(tuple(row), self.wall_ns())
 
     def finish(self):
         pass
@@ -541,7 +552,11 @@ def _loop(b: _Bench) -> int:
           f"{'auto' if dest is None else f'{dest[0]}:{dest[1]}'}; frame {opts.frame:g} s, "
           f"factor {opts.factor:g}; recording {csv_rec.path}", file=out, flush=True)
     if server is not None:
-        sec = ("Basic256Sha256 SignAndEncrypt, user name/password" if opts.opcua.secure else
+        trust = (f"{len(opts.opcua.trusted)} trusted client certificate(s) in "
+                 f"{opts.opcua.trust_dir}" if opts.opcua.trust_dir else
+                 "any client certificate")
+        sec = (f"Basic256Sha256 SignAndEncrypt, user name/password, {trust}"
+               if opts.opcua.secure else
                "no security, anonymous" + (" (--insecure)" if opts.opcua.insecure else ""))
         print(f"hil: OPC UA on {opts.opcua.url} (namespace {server.ns} = urn:crane-cosim; "
               f"{sec})", file=out, flush=True)

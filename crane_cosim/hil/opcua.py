@@ -5,12 +5,24 @@ client that wants to be sure reads the server's ``NamespaceArray`` and looks the
 
 * one folder per component (``ns=2;s=crane``, ``ns=2;s=wind``, ``ns=2;s=bench``,
   ``ns=2;s=fault``) under ``Objects``;
-* one ``Double`` variable per signal of the bench's command and state lists, node id
+* one variable per signal of the bench's command and state lists, node id
   ``ns=2;s=<component>.<variable>`` (e.g. ``ns=2;s=crane.payload.swing.x``), browse name the
-  variable's name, ``Description`` the FMU variable's description and an
-  ``EngineeringUnits`` property (``EUInformation``, UNECE code, :data:`UNECE`);
+  variable's name, ``Description`` the FMU variable's description;
+* a measurement is a ``Double`` of type ``AnalogItemType`` (OPC UA Part 8) with the
+  properties ``EURange`` (``Range``: the FMU variable's declared ``min``/``max``, an open side
+  as -/+Infinity) and ``EngineeringUnits`` (``EUInformation``, UNECE code, :data:`UNECE`);
+* a flag is a ``Boolean`` of type ``TwoStateDiscreteType`` (``TrueState``/``FalseState``)
+  and a status an ``Int32`` (:data:`DATA_TYPES`: ``bench.watchdog`` and the fault flags
+  ``fault.<name>`` are Booleans, ``bench.status`` an Int32; in 0.2.0 and before all were
+  Doubles);
 * always ``bench.time`` (simulation time of the last frame, s), ``bench.watchdog`` and
-  ``bench.status`` (as in the UDP state datagram).
+  ``bench.status`` (as in the UDP state datagram);
+* every value carries a ``SourceTimestamp`` -- the wall-clock time (UTC) at which the bench
+  started the frame that computed it, the CSV's ``wall_clock`` -- and a ``ServerTimestamp``
+  (when the server thread wrote it into the address space); a value is written (and its
+  timestamps renewed) when it changes;
+* ``Server.ServerStatus.BuildInfo``: product ``crane-cosim``, its version, manufacturer,
+  build date (:func:`build_info`).
 
 Commands are writable (``CurrentRead | CurrentWrite``): a write of a finite Double reaches
 the bench's command source at the next frame start like a UDP command and feeds the watchdog;
@@ -33,7 +45,11 @@ SHA-256 fingerprint is printed), offers only SecurityPolicy Basic256Sha256 with
 SignAndEncrypt and only user name/password identities checked against the file -- or an
 explicit ``--insecure``. The users file has one ``name:scrypt$N$r$p$salt$hash`` line per user
 (hex salt and hash; ``#`` comments); ``python -m crane_cosim.hil.opcua adduser FILE NAME`` adds one
-(it asks for the password).
+(it asks for the password). ``--opcua-trust DIR`` (with ``--opcua-users``): only client
+application certificates found in DIR (``.der`` or ``.pem`` files) open a session; others are
+refused with ``BadCertificateUntrusted`` (asyncua's ``TrustStore`` and
+``CertificateValidator``, which also check the validity period and that the certificate's
+URI is the client's application URI). Without it any client certificate is accepted.
 """
 
 from __future__ import annotations
@@ -44,15 +60,17 @@ import hmac
 import ipaddress
 import math
 import os
+import re
 import secrets
 import sys
 import threading
+from datetime import datetime, timezone
 from pathlib import Path
 from urllib.parse import urlparse
 
-__all__ = ["NAMESPACE", "UNECE", "OpcuaConfig", "OpcuaServer", "check_security",
+__all__ = ["NAMESPACE", "UNECE", "DATA_TYPES", "OpcuaConfig", "OpcuaServer", "check_security",
            "parse_endpoint", "require_asyncua", "hash_password", "verify_password",
-           "read_users", "unit_id"]
+           "read_users", "unit_id", "data_type", "build_info", "trusted_certificates"]
 
 NAMESPACE = "urn:crane-cosim"
 #: SI unit as the FMUs declare it -> UNECE Recommendation 20 common code
@@ -61,6 +79,15 @@ UNECE = {"m": "MTR", "s": "SEC", "rad": "C81", "rad/s": "2A", "N": "NEW", "m/s":
          "1/s": "C97", "1": "C62"}
 UNECE_URI = "http://www.opcfoundation.org/UA/units/un/cefact"
 ALWAYS = ("bench.time", "bench.watchdog", "bench.status")
+#: signals that are no measurement: ``name: (OPC UA data type, TrueState, FalseState)``;
+#: every other signal is a Double AnalogItemType; a fault flag ``fault.<name>`` is a Boolean
+#: ("active"/"inactive")
+DATA_TYPES = {"bench.watchdog": ("Boolean", "holding the drives", "released"),
+              "bench.status": ("Int32", None, None)}
+_FAULT_FLAG = ("Boolean", "active", "inactive")
+#: the files asyncua's TrustStore loads from a trust folder (its own rule, repeated here so
+#: that a file it would choke on is named before anything binds)
+_TRUST_FILE = re.compile(r".*(der|pem)")
 _SCRYPT = (2**14, 8, 1)
 
 
@@ -71,6 +98,63 @@ def unit_id(code: str) -> int:
     for c in code:
         v = (v << 8) | ord(c)
     return v
+
+
+def data_type(name: str, flags=()) -> tuple:
+    """``(data type, TrueState, FalseState)`` of a signal on OPC UA (:data:`DATA_TYPES`);
+    ``flags``: the fault flags in the bench's signal table."""
+    if name in DATA_TYPES:
+        return DATA_TYPES[name]
+    return _FAULT_FLAG if name in flags else ("Double", None, None)
+
+
+def build_info() -> dict:
+    """What ``Server.ServerStatus.BuildInfo`` says: the installed distribution's name,
+    version and author (``importlib.metadata``; the package's own ``__version__`` where it is
+    not installed) and the build date: the modification time of the package's
+    ``__init__.py`` (a wheel keeps the time it was built; a checkout the last edit)."""
+    import importlib.metadata as md
+
+    import crane_cosim
+
+    try:
+        meta = md.metadata("crane-cosim")
+        version = meta["Version"]
+        maker = meta.get("Author") or meta.get("Author-email") or ""
+    except md.PackageNotFoundError:
+        version, maker = crane_cosim.__version__, ""
+    built = datetime.fromtimestamp(Path(crane_cosim.__file__).stat().st_mtime, timezone.utc)
+    return {"product_uri": NAMESPACE, "manufacturer_name": maker or "crane-cosim project",
+            "product_name": "crane-cosim", "software_version": str(version),
+            "build_number": str(version), "build_date": built}
+
+
+def trusted_certificates(folder) -> list[Path]:
+    """The certificate files of a ``--opcua-trust`` folder (ValueError, one line, for a
+    missing folder, a file that is not a DER or PEM certificate, or no certificate at all).
+    PEM is read from ``.pem`` files, DER from any other (asyncua's rule)."""
+    import asyncio
+
+    from asyncua.crypto import uacrypto
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"--opcua-trust {folder}: not a folder")
+    files = sorted(p for p in folder.glob("*.*")
+                   if p.is_file() and _TRUST_FILE.match(p.name.lower()))
+    for p in files:
+        try:
+            asyncio.run(uacrypto.load_certificate(p))
+        except OSError as e:
+            raise ValueError(f"--opcua-trust {p}: cannot read ({e.strerror})") from None
+        except Exception:  # noqa: BLE001 - cryptography's parse errors vary by version
+            kind = "PEM" if p.suffix.lower() == ".pem" else "DER"
+            raise ValueError(f"--opcua-trust {p}: not a {kind} X.509 certificate (PEM is "
+                             "read from .pem files, DER from .der files)") from None
+    if not files:
+        raise ValueError(f"--opcua-trust {folder}: no certificate (.der or .pem file) in it; "
+                         "every client would be refused")
+    return files
 
 
 def require_asyncua():
@@ -177,8 +261,10 @@ def read_users(path: str | Path) -> dict[str, str]:
 class OpcuaConfig:
     """What ``--opcua*`` asked for, checked (:func:`check_security`) before anything binds."""
 
-    def __init__(self, url, rate=None, users=None, cert=None, insecure=False):
+    def __init__(self, url, rate=None, users=None, cert=None, insecure=False, trust=None):
         self.url, self.rate, self.users_file, self.cert_dir = url, rate, users, cert
+        self.trust_dir = trust
+        self.trusted: list[Path] = []
         self.insecure = bool(insecure)
         self.host, self.port = parse_endpoint(url)
         self.secure = False
@@ -195,8 +281,13 @@ def check_security(cfg: OpcuaConfig) -> OpcuaConfig:
     if cfg.cert_dir and not cfg.users_file:
         raise ValueError("--opcua-cert needs --opcua-users FILE (the secure endpoint takes "
                          "user name/password identities only)")
+    if cfg.trust_dir and not cfg.users_file:
+        raise ValueError("--opcua-trust needs --opcua-users FILE (client certificates are "
+                         "checked on the secure endpoint)")
     if cfg.users_file:
         cfg.users = read_users(cfg.users_file)
+        if cfg.trust_dir:
+            cfg.trusted = trusted_certificates(cfg.trust_dir)
         cfg.secure = True
         cfg.cert_dir = cfg.cert_dir or str(Path(cfg.users_file).resolve().parent)
     elif not is_loopback(cfg.host) and not cfg.insecure:
@@ -254,18 +345,21 @@ class _Users:
         return None
 
 
-def _guard_sessions(server, ua, offered) -> None:
+def _guard_sessions(server, ua, offered, trust=False) -> None:
     """Refuse CreateSession and ActivateSession (BadSecurityPolicyRejected) on a secure
     channel whose policy and mode are not among ``offered`` (``{(policy URI, mode)}``).
 
     OPC UA lets every server open a SecurityPolicy None channel for discovery
     (GetEndpoints), and asyncua then also creates and activates sessions on it: a client
     that skips endpoint matching could log in on the "SignAndEncrypt only" endpoint with
-    its password in clear. The check runs in asyncua's per-connection message processor
+    its password in clear. With ``trust`` (``--opcua-trust``) a CreateSession must carry
+    the channel's own client certificate (asyncua's validator sees only that one and skips
+    the check when it is absent). The check runs in asyncua's per-connection message processor
     before the session services; servers without the attribute are not affected."""
     from asyncua.server import uaprocessor
 
     server.iserver.crane_cosim_channels = frozenset(offered)
+    server.iserver.crane_cosim_trust = bool(trust)
     cls = uaprocessor.UaProcessor
     if getattr(cls, "_crane_cosim_guarded", False):
         return
@@ -273,25 +367,68 @@ def _guard_sessions(server, ua, offered) -> None:
                         ua.NodeId(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary)}
     original = cls._process_message
 
+    create = ua.NodeId(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary)
+
     async def _process_message(self, typeid, requesthdr, seqhdr, body):
         allowed = getattr(self.iserver, "crane_cosim_channels", None)
         if allowed is not None and typeid in session_services:
             policy = self._connection.security_policy
             if (policy.URI, policy.Mode) not in allowed:
                 raise ua.uaerrors.BadSecurityPolicyRejected
+            if typeid == create and getattr(self.iserver, "crane_cosim_trust", False):
+                # asyncua validates the CreateSession's ClientCertificate only when one is
+                # sent: with a trust list it must be there and be the channel's certificate
+                from asyncua.ua.ua_binary import struct_from_binary
+
+                params = struct_from_binary(ua.CreateSessionParameters, body.copy())
+                if not params.ClientCertificate \
+                        or params.ClientCertificate != policy.peer_certificate:
+                    raise ua.uaerrors.BadCertificateInvalid
         return await original(self, typeid, requesthdr, seqhdr, body)
 
     cls._process_message = _process_message
     cls._crane_cosim_guarded = True
 
 
+class _Validator:
+    """asyncua's CertificateValidator on a TrustStore of the ``--opcua-trust`` folder (period
+    of validity, application URI, trust); a refusal is one line on the bench's output."""
+
+    def __init__(self, folder, out):
+        from asyncua.crypto.truststore import TrustStore
+        from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+        o = CertificateValidatorOptions
+        self.store = TrustStore([Path(folder)], [])
+        self.check = CertificateValidator(o.TIME_RANGE | o.URI | o.TRUSTED, self.store)
+        self.folder, self.out, self.refused = folder, out, 0
+
+    async def __call__(self, cert, app):
+        from asyncua.common.utils import ServiceError
+        from asyncua.ua import StatusCodes
+
+        try:
+            await self.check(cert, app)
+        except ServiceError as e:
+            self.refused += 1
+            name = {v: k for k, v in vars(StatusCodes).items() if isinstance(v, int)}.get(
+                e.code, hex(e.code))
+            print(f"hil: OPC UA client {cert.subject.rfc4514_string()} "
+                  f"({app.ApplicationUri}) refused: {name} (--opcua-trust {self.folder})",
+                  file=self.out, flush=True)
+            raise
+
+
 class OpcuaServer:
-    """The server thread. ``signals``: ``[(name, unit, description, writable)]`` in the
-    order of the snapshot's values; ``period``: seconds of wall-clock time between updates."""
+    """The server thread. ``signals``: ``[(name, unit, description, writable[, min, max,
+    (data type, TrueState, FalseState)])]`` in the order of the snapshot's values (without
+    the last three: unbounded Doubles); ``period``: seconds of wall-clock time between
+    updates."""
 
     def __init__(self, cfg: OpcuaConfig, signals, period: float, out=None):
         self.cfg = cfg
-        self.signals = list(signals)
+        self.signals = [tuple(s) + (None, None, ("Double", None, None))[len(s) - 4:]
+                        for s in signals]
         self.names = [s[0] for s in self.signals]
         self.period = float(period)
         self.out = out or sys.stdout
@@ -314,8 +451,10 @@ class OpcuaServer:
         self.ranges: dict[str, tuple[float, float]] = {}
 
     # -- the real-time side -------------------------------------------------------------
-    def publish(self, values: tuple) -> None:
-        self._slot = values
+    def publish(self, values: tuple, wall_ns: int | None = None) -> None:
+        """The newest snapshot: ``values`` in the order of the signals, computed in the frame
+        that started at ``wall_ns`` (``time.time_ns()``; None: now, taken by the server)."""
+        self._slot = (values, wall_ns)
 
     def take_commands(self) -> dict | None:
         """The command writes since the last call (``{name: value}``), or None."""
@@ -369,6 +508,17 @@ class OpcuaServer:
         server.set_endpoint(cfg.url)
         server.set_server_name("crane-cosim HIL bench")
         await server.set_application_uri("urn:crane-cosim:bench")
+        info = build_info()
+        server.product_uri = info["product_uri"]
+        await server.set_build_info(**info)
+        self.validator = None
+        if cfg.secure and cfg.trust_dir:
+            import logging
+
+            logging.getLogger("asyncuagds").setLevel(logging.CRITICAL)  # (tracebacks)
+            self.validator = _Validator(cfg.trust_dir, self.out)
+            await self.validator.store.load()
+            server.set_certificate_validator(self.validator)
         if cfg.secure:
             der, pem, fp, made = _certificate(Path(cfg.cert_dir), cfg.host)
             await server.load_certificate(str(der))
@@ -385,7 +535,8 @@ class OpcuaServer:
 
         _guard_sessions(server, ua, {(sp.SecurityPolicyBasic256Sha256.URI,
                                       ua.MessageSecurityMode.SignAndEncrypt)} if cfg.secure
-                        else {(sp.SecurityPolicyNone.URI, ua.MessageSecurityMode.None_)})
+                        else {(sp.SecurityPolicyNone.URI, ua.MessageSecurityMode.None_)},
+                        trust=self.validator is not None)
         idx = await server.register_namespace(NAMESPACE)
         self.ns = idx
         await self._build(server, idx, ua)
@@ -395,29 +546,60 @@ class OpcuaServer:
             await self._feed(server, ua)
 
     async def _build(self, server, idx, ua):
+        """The folders and variables (module docstring): a Double as AnalogItemType with
+        EURange and EngineeringUnits, a Boolean as TwoStateDiscreteType, an Int32 plain."""
+        from asyncua.common.instantiate_util import instantiate
+
         objects = server.nodes.objects
+        analog = server.get_node(ua.NodeId(ua.ObjectIds.AnalogItemType))
+        two_state = server.get_node(ua.NodeId(ua.ObjectIds.TwoStateDiscreteType))
         folders = {}
-        self._nodes = []
-        for name, unit, desc, writable in self.signals:
+        self._nodes, self._types = [], []
+        for name, unit, desc, writable, lo, hi, (kind, true, false) in self.signals:
             comp, _, var = name.partition(".")
             if comp not in folders:
                 folders[comp] = await objects.add_folder(ua.NodeId(comp, idx),
                                                          ua.QualifiedName(comp, idx))
+            folder = folders[comp]
             nid = ua.NodeId(name, idx)
-            node = await folders[comp].add_variable(nid, ua.QualifiedName(var, idx),
-                                                    ua.Variant(0.0, ua.VariantType.Double))
+            vt = getattr(ua.VariantType, kind)
+            qn = ua.QualifiedName(var, idx)
+            if kind == "Int32":
+                node = await folder.add_variable(nid, qn, ua.Variant(0, vt))
+            else:
+                node = (await instantiate(folder, analog if kind == "Double" else two_state,
+                                          nodeid=nid, bname=qn, dname=ua.LocalizedText(var),
+                                          idx=idx, instantiate_optional=False))[0]
+                for attr, value in ((ua.AttributeIds.DataType, ua.Variant(
+                                        ua.NodeId(vt.value), ua.VariantType.NodeId)),
+                                    (ua.AttributeIds.ValueRank, ua.Variant(
+                                        -1, ua.VariantType.Int32))):
+                    await node.write_attribute(attr, ua.DataValue(value))
+                await node.write_value(ua.Variant(False if kind == "Boolean" else 0.0, vt))
             await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(
                 ua.LocalizedText(desc or name), ua.VariantType.LocalizedText)))
-            code = UNECE.get(unit)
-            if code is not None:
-                eu = ua.EUInformation(NamespaceUri=UNECE_URI, UnitId=unit_id(code),
-                                      DisplayName=ua.LocalizedText(unit),
-                                      Description=ua.LocalizedText(f"{unit} (UNECE {code})"))
-                await node.add_property(0, "EngineeringUnits", ua.Variant(
-                    eu, ua.VariantType.ExtensionObject))
+            if kind == "Double":
+                rng = ua.Range(Low=-math.inf if lo is None else float(lo),
+                               High=math.inf if hi is None else float(hi))
+                await (await node.get_child("0:EURange")).write_value(
+                    ua.Variant(rng, ua.VariantType.ExtensionObject))
+                code = UNECE.get(unit)
+                if code is not None:
+                    eu = ua.EUInformation(NamespaceUri=UNECE_URI, UnitId=unit_id(code),
+                                          DisplayName=ua.LocalizedText(unit),
+                                          Description=ua.LocalizedText(f"{unit} (UNECE {code})"))
+                    await node.add_property(ua.NodeId(f"{name}.EngineeringUnits", idx),
+                                            ua.QualifiedName("EngineeringUnits", 0),
+                                            ua.Variant(eu, ua.VariantType.ExtensionObject))
+            elif kind == "Boolean":
+                for prop, text in (("TrueState", true), ("FalseState", false)):
+                    await (await node.get_child(f"0:{prop}")).write_value(
+                        ua.Variant(ua.LocalizedText(text), ua.VariantType.LocalizedText))
             if writable:
                 await node.set_writable()
             self._nodes.append(nid)
+            self._types.append((vt, bool if kind == "Boolean" else int if kind == "Int32"
+                                else float))
         self._readonly = {n for n, s in zip(self._nodes, self.signals) if not s[3]}
         self._command_of = {n: s[0] for n, s in zip(self._nodes, self.signals) if s[3]}
 
@@ -475,11 +657,14 @@ class OpcuaServer:
         svc.write = write
 
     async def _feed(self, server, ua):
+        import time
+
         last = None
         shown = [None] * len(self._nodes)
         write = server.iserver.aspace.write_attribute_value
-        Value, DataValue, Variant, Double = (ua.AttributeIds.Value, ua.DataValue, ua.Variant,
-                                             ua.VariantType.Double)
+        Value, DataValue, Variant = ua.AttributeIds.Value, ua.DataValue, ua.Variant
+        types = self._types
+        utc, stamp = timezone.utc, datetime.fromtimestamp
         stop = self._stop
         while not stop.is_set():
             try:
@@ -491,10 +676,15 @@ class OpcuaServer:
             if snap is None or snap is last:
                 continue
             last = snap
-            for i, v in enumerate(snap):
+            values, wall_ns = snap
+            now = stamp(time.time_ns() * 1e-9, utc)
+            source = now if wall_ns is None else stamp(wall_ns * 1e-9, utc)
+            for i, v in enumerate(values):
                 if v != shown[i]:
                     shown[i] = v
-                    await write(self._nodes[i], Value, DataValue(Variant(v, Double)))
+                    vt, cast = types[i]
+                    await write(self._nodes[i], Value, DataValue(
+                        Variant(cast(v), vt), SourceTimestamp=source, ServerTimestamp=now))
             self.updates += 1
 
 
