@@ -402,3 +402,107 @@ def test_envelope_command_writes_table_and_chart(fmus, tmp_path):
         assert float(x["v_allow_seed_min_mps"]) <= float(x["v_allow_seed_max_mps"])
     assert (tmp_path / "env" / "envelope.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(rows_of(tmp_path / "env")) == 12
+
+
+def test_a_small_sweep_without_workers_runs_serially(serial_grid, fmus, tmp_path):
+    """Issue 24: fewer samples than SERIAL_BELOW and no --workers: serially in this process
+    (said on stderr; no dashboard, no worker processes in the journal), the same rows as
+    the serial grid's for the same samples."""
+    from crane_cosim.ensemble.pool import SERIAL_BELOW
+
+    spec = _spec(tmp_path, GRID_SPEC.replace("[-1.0, 10000, 30000.0]", "[10000]")
+                 .replace("[5.0, 12.0]", "[12.0]"), "small")
+    r = sweep(spec, tmp_path / "out", fmus["SSP"])
+    assert SERIAL_BELOW > 2
+    assert "2 samples run serially in this process" in r.stderr, r.stderr
+    assert "dashboard" not in r.stderr
+    rows = journal(tmp_path / "out")
+    assert len(rows) == 2 and all("worker_pid" not in row for row in rows)
+    _, grid = serial_grid
+    ids = {row["sample_id"] for row in rows}
+    assert_same_table(rows_of(tmp_path / "out"), [g for g in grid if g["sample_id"] in ids])
+
+
+def test_dashboard_address_checked_before_anything_starts(fmus, tmp_path):
+    from crane_cosim.ensemble.pool import DEFAULT_DASHBOARD, dashboard_address
+
+    assert dashboard_address(None) == DEFAULT_DASHBOARD == "127.0.0.1:8787"
+    assert dashboard_address("off") is None
+    assert dashboard_address("localhost:0") == "localhost:0"
+    assert dashboard_address("[::1]:8787") == "[::1]:8787"
+    assert dashboard_address("0.0.0.0:8787", insecure=True) == "0.0.0.0:8787"
+    for bad in ("0.0.0.0:8787", ":8787", "192.0.2.1:8787", "dask.example:8787"):
+        with pytest.raises(ValueError, match="not loopback.*--insecure"):
+            dashboard_address(bad)
+    for bad in ("127.0.0.1", "127.0.0.1:99999", "127.0.0.1:x"):
+        with pytest.raises(ValueError, match="HOST:PORT"):
+            dashboard_address(bad)
+    spec = _spec(tmp_path, GRID_SPEC)
+    r = sweep(spec, tmp_path / "out", fmus["SSP"], "--dashboard-address", "0.0.0.0:0",
+              check=False, timeout=60)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "not loopback" in lines[0], r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_dashboard_line_comes_before_the_progress_bar_and_the_dashboard_answers(
+        fmus, tmp_path):
+    """Issue 24: on a terminal (a real pty: the progress bar is on), the dashboard's address
+    is a line of its own before the bar's first output, and an HTTP GET on it answers while
+    the sweep runs (Bokeh is in the ensemble extra); Ctrl-C then ends the sweep."""
+    import fcntl
+    import pty
+    import re
+    import struct
+    import termios
+    import threading
+    import urllib.request
+
+    spec = _spec(tmp_path, LONG_SPEC, "long")
+    out = tmp_path / "out"
+    master, slave = pty.openpty()
+    # a terminal of 24 x 100 (tqdm draws nothing on a terminal of width 0)
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    p = subprocess.Popen(EXE + ["sweep", str(spec), "--out", str(out), "--ssp",
+                                str(fmus["SSP"]), "--workers", "1", "--dashboard-address",
+                                "127.0.0.1:0"], stdin=subprocess.DEVNULL,
+                         stdout=subprocess.DEVNULL, stderr=slave, start_new_session=True)
+    os.close(slave)
+    buf = bytearray()
+
+    def drain():
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:                       # the other side closed
+                return
+            if not data:
+                return
+            buf.extend(data)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + TIMEOUT
+        while b"%|" not in buf:                   # the bar's first output
+            assert p.poll() is None, bytes(buf).decode(errors="replace")
+            assert time.monotonic() < deadline, bytes(buf).decode(errors="replace")
+            time.sleep(0.05)
+        text = bytes(buf).decode(errors="replace")
+        m = re.search(r"(?:^|\n)dashboard: (http://127\.0\.0\.1:(\d+)/status)\r?\n", text)
+        assert m, text
+        assert int(m.group(2)) != 0
+        assert m.end() <= text.index("%|"), text                  # before the bar
+        with urllib.request.urlopen(m.group(1), timeout=60) as resp:
+            body = resp.read().decode(errors="replace")
+            assert resp.status == 200
+        assert "bokeh" in body.lower() and p.poll() is None        # served while running
+        p.send_signal(signal.SIGINT)
+        p.wait(TIMEOUT)
+        assert p.returncode == 130, bytes(buf).decode(errors="replace")
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(10)
+        reader.join(5)
+        os.close(master)

@@ -8,10 +8,25 @@ from pathlib import Path
 from ._common import Interrupts, UsageError
 
 
+def _dashboard(a) -> str | None:
+    """``--dashboard-address`` checked (exit 2 before anything starts)."""
+    from ..ensemble.pool import dashboard_address
+
+    if a.scheduler and a.dashboard_address is not None:
+        raise UsageError("--dashboard-address is the embedded cluster's; with --scheduler the "
+                         "scheduler serves its own dashboard (dask scheduler "
+                         "--dashboard-address)")
+    if a.insecure and a.scheduler:
+        raise UsageError("--insecure concerns the embedded cluster's dashboard; not with "
+                         "--scheduler")
+    return dashboard_address(a.dashboard_address, a.insecure)
+
+
 def _cmd_sweep(a) -> int:
     from ..ensemble.pool import MissingDependency, sweep
     from ..ensemble.spec import parse_spec
 
+    dashboard = _dashboard(a)
     if a.scheduler:
         from ..ensemble.pool import check_scheduler
 
@@ -26,7 +41,7 @@ def _cmd_sweep(a) -> int:
         try:
             rep = sweep(spec, out, ssp=a.ssp, workers=a.workers, scheduler=a.scheduler,
                         timeseries=a.timeseries, progress=False if a.no_progress else None,
-                        stop=lambda: intr.signal is not None)
+                        stop=lambda: intr.signal is not None, dashboard=dashboard)
         except MissingDependency as e:
             raise UsageError(str(e)) from None
     if rep.interrupted:
@@ -40,6 +55,7 @@ def _cmd_envelope(a) -> int:
     from ..ensemble.envelope import run_envelope
     from ..ensemble.pool import MissingDependency
 
+    a.dashboard = _dashboard(a)
     if a.scheduler:
         from ..ensemble.pool import check_scheduler
 
@@ -78,22 +94,37 @@ def _envelope_arguments(p) -> None:
     p.add_argument("--percentile", type=float, default=95.0,
                    help="criterion over seeds: the P-th percentile must stay within the "
                         "limits (default 95)")
-    p.add_argument("--workers", type=int, help="embedded cluster size (0: serially)")
+    p.add_argument("--workers", type=int,
+                   help="embedded cluster size (default: one worker per core, or serially for "
+                        "a sweep too small to pay for starting workers; 0: serially)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster")
+    _dashboard_arguments(p)
     p.add_argument("--out", default="results/envelope", help="output folder")
     p.add_argument("--png", help="chart file (default OUT/envelope.png)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--ssp", help="SSP package (default: the project's)")
 
 
+def _dashboard_arguments(p) -> None:
+    from ..ensemble.pool import DEFAULT_DASHBOARD
+
+    p.add_argument("--dashboard-address", metavar="HOST:PORT|off",
+                   help=f"the embedded cluster's Dask dashboard (default {DEFAULT_DASHBOARD}; "
+                        "port 0: any free one; off: none); loopback only unless --insecure")
+    p.add_argument("--insecure", action="store_true",
+                   help="serve the dashboard (no authentication) off loopback")
+
+
 def add_parsers(sub) -> None:
     sw = sub.add_parser("sweep", help="run a parameter sweep (a TOML spec) on Dask")
     sw.add_argument("spec", help="the sweep spec (TOML; see docs/ensembles.md)")
     sw.add_argument("--workers", type=int,
-                    help="embedded cluster size (default: one worker per core; 0: serially "
+                    help="embedded cluster size (default: one worker per core, or serially "
+                         "for a sweep too small to pay for starting workers; 0: serially "
                          "in this process, without Dask)")
     sw.add_argument("--scheduler", metavar="ADDRESS",
                     help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    _dashboard_arguments(sw)
     sw.add_argument("--out", help="output folder (default results/<spec name>/)")
     sw.add_argument("--timeseries", action="store_true",
                     help="also keep each sample's signals (timeseries/<sample id>.csv)")

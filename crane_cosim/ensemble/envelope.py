@@ -75,8 +75,11 @@ def run_envelope(a, stop=None):
 
     spec = _spec(a)
     out = Path(a.out)
+    from .pool import DEFAULT_DASHBOARD
+
     rep = sweep(spec, out, ssp=a.ssp, workers=a.workers, scheduler=a.scheduler,
-                progress=False if a.no_progress else None, stop=stop)
+                progress=False if a.no_progress else None, stop=stop,
+                dashboard=getattr(a, "dashboard", DEFAULT_DASHBOARD))
     if rep.interrupted:
         return None
     rows = read_table(out / "samples.parquet")

@@ -6,7 +6,14 @@
 * An existing cluster: ``scheduler="tcp://host:8786"`` (``dask scheduler`` and ``dask
   worker`` processes, dask-jobqueue, dask-kubernetes, ...). The workers need crane-cosim
   installed, not the SSP: its bytes travel with a worker plugin, unpacked once per worker.
-* ``workers=0``: serially in this process, no Dask.
+* ``workers=0``: serially in this process, no Dask; also a sweep of fewer than
+  :data:`SERIAL_BELOW` samples to run when ``workers`` is not given (None) and no scheduler:
+  the worker processes' start would cost more than they save.
+
+The embedded cluster's dashboard (Dask's, on Bokeh) listens on ``dashboard``
+(:data:`DEFAULT_DASHBOARD`, loopback; :func:`dashboard_address` refuses another host unless
+told ``insecure``: it has no authentication); its address is printed on a line of its own
+(``dashboard: http://...``) before the progress bar starts and stays up as long as the sweep.
 
 Reliability: a worker that dies mid-sample is replaced (by its nanny) and the scheduler
 re-runs the sample elsewhere (``distributed.scheduler.allowed-failures`` times); a failing
@@ -33,12 +40,49 @@ from .spec import Spec, validate_spec
 from .table import ResultsTable
 
 __all__ = ["sweep", "SweepReport", "prepare", "MissingDependency", "Pool", "Interrupted",
-           "EvaluationFailed"]
+           "EvaluationFailed", "dashboard_address", "SERIAL_BELOW", "DEFAULT_DASHBOARD"]
 
 #: how long to wait for a cluster's workers before giving up, s
 WORKER_TIMEOUT = 120.0
 #: seconds to reach a ``--scheduler`` (a refused connection or a bad address fails at once)
 CONNECT_TIMEOUT = 10.0
+#: a sweep of fewer samples to run than this runs serially unless ``workers`` is given (or a
+#: scheduler): starting the embedded cluster's worker processes costs more than they save
+#: below it (measured: ``bench/sweep_breakeven.py``, docs/ensembles.md)
+SERIAL_BELOW = 12
+#: where the embedded cluster's dashboard listens unless told (Dask's usual port; another
+#: one is taken if it is in use); ``off``: none
+DEFAULT_DASHBOARD = "127.0.0.1:8787"
+
+
+def dashboard_address(address: str | None, insecure: bool = False) -> str | None:
+    """The embedded cluster's dashboard address (``HOST:PORT``, port 0: any free one) from
+    ``--dashboard-address``; None for ``off``. ValueError (one line) for a malformed address,
+    and for a host that is not loopback (127.0.0.0/8, ``::1``, ``localhost``) unless
+    ``insecure``: the dashboard has no authentication and shows every task and worker."""
+    import ipaddress
+
+    if address is None:
+        address = DEFAULT_DASHBOARD
+    if address.strip().lower() == "off":
+        return None
+    host, sep, port = address.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise ValueError(f"--dashboard-address {address!r}: expected HOST:PORT (port "
+                         "0..65535; 0: any free port) or off")
+    if host == "localhost":
+        loopback = True
+    else:
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = False                 # a host name, or empty (every interface)
+    if not loopback and not insecure:
+        raise ValueError(f"--dashboard-address {address}: {host or 'every interface'} is not "
+                         "loopback; the dashboard has no authentication: give --insecure to "
+                         "serve it there anyway (or use 127.0.0.1:PORT and an SSH tunnel)")
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
 def check_scheduler(address: str) -> None:
@@ -86,6 +130,9 @@ class SweepReport:
     wall_s: float = 0.0
     dashboard: str | None = None
     columns: list = field(default_factory=list)
+    #: where the samples ran: "serial" (this process), "cluster" (embedded LocalCluster) or
+    #: "scheduler" (an existing cluster); None: nothing to run
+    mode: str | None = None
 
     @property
     def complete(self) -> bool:
@@ -131,13 +178,16 @@ def prepare(spec: Spec, ssp: str | Path | None = None) -> Prepared:
 def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
           workers: int | None = None, scheduler: str | None = None,
           timeseries: bool = False, progress: bool | None = None, retries: int = 2,
-          stop: Callable[[], bool] | None = None, log=None) -> SweepReport:
+          stop: Callable[[], bool] | None = None, log=None,
+          dashboard: str | None = DEFAULT_DASHBOARD) -> SweepReport:
     """Run the samples of ``spec`` not yet in ``out``'s table; see the module docstring.
-    ``stop()`` is polled (a signal flag): true ends the sweep early, keeping what finished."""
+    ``stop()`` is polled (a signal flag): true ends the sweep early, keeping what finished.
+    ``dashboard``: the embedded cluster's dashboard address (checked by
+    :func:`dashboard_address`), None: none."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     stop = stop or (lambda: False)
     t0 = time.perf_counter()
-    _require_dask(serial=workers == 0 and scheduler is None)
+    _require_dask(serial=True)                  # pyarrow; dask.distributed once decided
     prep = prepare(spec, ssp)
     table = None
     try:
@@ -147,6 +197,15 @@ def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
         rep = SweepReport(Path(out), len(order), len(order) - len(todo), columns=prep.columns)
         log(f"sweep {spec.name}: {rep.total} samples, {rep.skipped} already in {out}, "
             f"{len(todo)} to run")
+        serial = workers == 0 and scheduler is None
+        if todo and workers is None and scheduler is None and len(todo) < SERIAL_BELOW:
+            serial = True
+            log(f"sweep {spec.name}: {len(todo)} samples run serially in this process (fewer "
+                f"than {SERIAL_BELOW}: starting worker processes would cost more than they "
+                "save; --workers N runs them on Dask)")
+        if todo:
+            rep.mode = "serial" if serial else "scheduler" if scheduler else "cluster"
+            _require_dask(serial=serial)
         ts_dir = Path(out) / "timeseries"
         last_write = [time.monotonic()]
 
@@ -163,20 +222,26 @@ def sweep(spec: Spec, out: str | Path, *, ssp: str | Path | None = None,
                 table.write(order)
                 last_write[0] = time.monotonic()
 
-        if show_progress(progress):
+        bars = []
+
+        def new_bar():
+            """The progress bar, made once the pool's lines (the dashboard's) are out."""
+            if not show_progress(progress):
+                return None
             from tqdm import tqdm
 
-            bar = tqdm(total=len(todo), unit="sample", desc=spec.name, file=sys.stderr)
-        else:
-            bar = None
+            bars.append(tqdm(total=len(todo), unit="sample", desc=spec.name,
+                             file=sys.stderr))
+            return bars[-1]
+
         try:
-            if todo and workers == 0 and scheduler is None:
-                _serial(todo, prep, timeseries, on_result, stop, rep, bar)
+            if todo and serial:
+                _serial(todo, prep, timeseries, on_result, stop, rep, new_bar())
             elif todo:
                 _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
-                             stop, rep, bar, log)
+                             stop, rep, new_bar, log, dashboard)
         finally:
-            if bar is not None:
+            for bar in bars:
                 bar.close()
             n = table.write(order)
         rep.wall_s = time.perf_counter() - t0
@@ -222,12 +287,13 @@ def _require_dask(serial: bool = False) -> None:
 
 
 def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result, stop, rep,
-                 bar, log) -> None:
+                 new_bar, log, dashboard=DEFAULT_DASHBOARD) -> None:
     from distributed import as_completed
 
     with Pool(prep.ssp, prep.system.root, workers=workers, scheduler=scheduler,
-              retries=retries, log=log) as pool:
+              retries=retries, log=log, dashboard=dashboard) as pool:
         rep.dashboard = pool.dashboard
+        bar = new_bar()
         client = pool.client
         futures = {pool.submit(s, timeseries, key=f"crane-cosim-{s['id']}"): s["id"]
                    for s in todo}
@@ -273,8 +339,10 @@ class Pool:
     optimiser) uses; :func:`sweep` streams results as they come instead."""
 
     def __init__(self, ssp: str | Path, root: str | Path, *, workers: int | None = None,
-                 scheduler: str | None = None, retries: int = 2, log=None):
+                 scheduler: str | None = None, retries: int = 2, log=None,
+                 dashboard: str | None = DEFAULT_DASHBOARD):
         self.ssp, self.root = Path(ssp), Path(root)
+        self.dashboard_address = dashboard      # the embedded cluster's (None: none)
         self.workers, self.scheduler, self.retries = workers, scheduler, retries
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self.cluster = self.client = None
@@ -312,15 +380,18 @@ class Pool:
                 # own, --scheduler, keeps its own settings)
                 with dask.config.set({"distributed.worker.profile.enabled": False}):
                     self.cluster = LocalCluster(n_workers=n, threads_per_worker=1,
-                                                processes=True, dashboard_address=":0",
+                                                processes=True,
+                                                dashboard_address=self.dashboard_address,
                                                 silence_logs=logging.ERROR)
                 self.client = Client(self.cluster)
-            try:
-                self.dashboard = self.client.dashboard_link
-            except Exception:  # noqa: BLE001 - no dashboard (bokeh missing): say so below
-                self.dashboard = None
-            self.log(f"dashboard: {self.dashboard}" if _has_bokeh() and self.dashboard else
-                     "dashboard: off (pip install bokeh to get one)")
+            self.dashboard = _dashboard_link(self.client)
+            if self.dashboard:
+                self.log(f"dashboard: {self.dashboard}")
+            elif self.cluster is not None and self.dashboard_address is None:
+                self.log("dashboard: off (--dashboard-address off)")
+            else:
+                self.log("dashboard: off" + ("" if _has_bokeh() else
+                                             " (pip install 'crane-cosim[ensemble]': bokeh)"))
             self.client.register_plugin(SSPUpload(data, self.digest,
                                                   ignore_sigint=self.cluster is not None))
             self.client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
@@ -395,6 +466,17 @@ class Pool:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _dashboard_link(client) -> str | None:
+    """The dashboard's address (None: the scheduler serves none). Dask's
+    ``dashboard_link`` is formatted from a template even when there is no dashboard."""
+    try:
+        if "dashboard" not in client.scheduler_info().get("services", {}):
+            return None
+        return client.dashboard_link
+    except Exception:  # noqa: BLE001 - no dashboard
+        return None
 
 
 def _has_bokeh() -> bool:
