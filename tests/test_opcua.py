@@ -30,7 +30,9 @@ from fmu_host import EXE, BenchProcess, free_port  # noqa: E402
 
 
 class OpcuaBench(BenchProcess):
-    """A `crane-cosim hil --opcua` process; :attr:`url` once the server is up."""
+    """A `crane-cosim hil --opcua` process; :attr:`url` once the server is up. It never
+    stops for overruns (``--max-overruns 0``): these tests are about OPC UA, and a loaded
+    machine makes a factor-4 bench overrun for seconds on end."""
 
     def __init__(self, ssp, out, *args, timeout=90):
         self.out = Path(out)
@@ -39,7 +41,7 @@ class OpcuaBench(BenchProcess):
             self.p = subprocess.Popen(
                 [*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out", str(out),
                  "--stats-json", str(self.out / "stats.json"), "--factor", "4", "--quiet",
-                 "--no-plots", "--opcua", self.url, *args],
+                 "--no-plots", "--max-overruns", "0", "--opcua", self.url, *args],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             self.timeout = timeout
             lines = []
@@ -422,8 +424,7 @@ def test_timestamps_analog_items_flags_build_info_and_trust(ssp, tmp_path):
     trust.mkdir()
     (trust / "trusted-client.der").write_bytes(good[0].read_bytes())
     bench = OpcuaBench(ssp, tmp_path, "--opcua-users", str(users), "--opcua-cert",
-                       str(tmp_path / "pki"), "--opcua-trust", str(trust),
-                       "--max-overruns", "0")                      # (a loaded machine)
+                       str(tmp_path / "pki"), "--opcua-trust", str(trust))
     FACTOR, FRAME = 4.0, 0.01
     MEASURED = ("crane.slew.rate.cmd", "crane.hoist.rate.cmd", "crane.payload.swing.x",
                 "crane.rope.tension", "crane.payload.offset", "wind.head.speed")
