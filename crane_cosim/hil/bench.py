@@ -586,6 +586,9 @@ def _loop(b: _Bench) -> int:
     gc_was = gc.isenabled()
     t_wall = time.perf_counter()
     try:
+        # the start's samples (the CSV's first wall_clock, the OPC UA SourceTimestamp) are
+        # taken now, not when the pacer was made (before the OPC UA server's start)
+        pacer.last_start_wall_ns = time.time_ns()
         b.wiring.start()
         if resume is not None:
             print(f"hil: resumed from {resume.path} at t = {ex.time:g} s", file=out,

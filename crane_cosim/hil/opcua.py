@@ -547,59 +547,74 @@ class OpcuaServer:
 
     async def _build(self, server, idx, ua):
         """The folders and variables (module docstring): a Double as AnalogItemType with
-        EURange and EngineeringUnits, a Boolean as TwoStateDiscreteType, an Int32 plain."""
-        from asyncua.common.instantiate_util import instantiate
-
+        EURange and EngineeringUnits, a Boolean as TwoStateDiscreteType with TrueState and
+        FalseState, an Int32 as BaseDataVariableType. The variables and their properties go
+        in as two AddNodes calls (asyncua's ``instantiate`` browses the type per node: it
+        took as long as the server's own start on a loaded machine)."""
         objects = server.nodes.objects
-        analog = server.get_node(ua.NodeId(ua.ObjectIds.AnalogItemType))
-        two_state = server.get_node(ua.NodeId(ua.ObjectIds.TwoStateDiscreteType))
         folders = {}
         self._nodes, self._types = [], []
+        O, read, write = ua.ObjectIds, ua.AccessLevel.CurrentRead.mask, \
+            ua.AccessLevel.CurrentWrite.mask
+        typedef = {"Double": O.AnalogItemType, "Boolean": O.TwoStateDiscreteType,
+                   "Int32": O.BaseDataVariableType}
+        initial = {"Double": 0.0, "Boolean": False, "Int32": 0}
+
+        def item(nid, parent, qn, value, vt, datatype, desc, typedef_id, ref, access):
+            a = ua.VariableAttributes()
+            a.Description = ua.LocalizedText(desc)
+            a.DisplayName = ua.LocalizedText(qn.Name)
+            a.DataType = ua.NodeId(datatype)
+            a.Value = ua.Variant(value, vt)
+            a.ValueRank = ua.ValueRank.Scalar
+            a.ArrayDimensions = None
+            a.WriteMask = a.UserWriteMask = 0
+            a.Historizing = False
+            a.AccessLevel = a.UserAccessLevel = access
+            n = ua.AddNodesItem()
+            n.RequestedNewNodeId, n.BrowseName, n.NodeClass = nid, qn, ua.NodeClass.Variable
+            n.ParentNodeId, n.ReferenceTypeId = parent, ua.NodeId(ref)
+            n.TypeDefinition, n.NodeAttributes = ua.NodeId(typedef_id), a
+            return n
+
+        variables, properties = [], []
+
+        def prop(name, parent, pname, value, vt, datatype):
+            properties.append(item(ua.NodeId(f"{name}.{pname}", idx), parent,
+                                   ua.QualifiedName(pname, 0), value, vt, datatype, pname,
+                                   O.PropertyType, O.HasProperty, read))
+
         for name, unit, desc, writable, lo, hi, (kind, true, false) in self.signals:
             comp, _, var = name.partition(".")
             if comp not in folders:
                 folders[comp] = await objects.add_folder(ua.NodeId(comp, idx),
                                                          ua.QualifiedName(comp, idx))
-            folder = folders[comp]
             nid = ua.NodeId(name, idx)
             vt = getattr(ua.VariantType, kind)
-            qn = ua.QualifiedName(var, idx)
-            if kind == "Int32":
-                node = await folder.add_variable(nid, qn, ua.Variant(0, vt))
-            else:
-                node = (await instantiate(folder, analog if kind == "Double" else two_state,
-                                          nodeid=nid, bname=qn, dname=ua.LocalizedText(var),
-                                          idx=idx, instantiate_optional=False))[0]
-                for attr, value in ((ua.AttributeIds.DataType, ua.Variant(
-                                        ua.NodeId(vt.value), ua.VariantType.NodeId)),
-                                    (ua.AttributeIds.ValueRank, ua.Variant(
-                                        -1, ua.VariantType.Int32))):
-                    await node.write_attribute(attr, ua.DataValue(value))
-                await node.write_value(ua.Variant(False if kind == "Boolean" else 0.0, vt))
-            await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(
-                ua.LocalizedText(desc or name), ua.VariantType.LocalizedText)))
+            variables.append(item(nid, folders[comp].nodeid, ua.QualifiedName(var, idx),
+                                  initial[kind], vt, vt.value, desc or name, typedef[kind],
+                                  O.HasComponent, read | (write if writable else 0)))
             if kind == "Double":
                 rng = ua.Range(Low=-math.inf if lo is None else float(lo),
                                High=math.inf if hi is None else float(hi))
-                await (await node.get_child("0:EURange")).write_value(
-                    ua.Variant(rng, ua.VariantType.ExtensionObject))
+                prop(name, nid, "EURange", rng, ua.VariantType.ExtensionObject, O.Range)
                 code = UNECE.get(unit)
                 if code is not None:
                     eu = ua.EUInformation(NamespaceUri=UNECE_URI, UnitId=unit_id(code),
                                           DisplayName=ua.LocalizedText(unit),
                                           Description=ua.LocalizedText(f"{unit} (UNECE {code})"))
-                    await node.add_property(ua.NodeId(f"{name}.EngineeringUnits", idx),
-                                            ua.QualifiedName("EngineeringUnits", 0),
-                                            ua.Variant(eu, ua.VariantType.ExtensionObject))
+                    prop(name, nid, "EngineeringUnits", eu, ua.VariantType.ExtensionObject,
+                         O.EUInformation)
             elif kind == "Boolean":
-                for prop, text in (("TrueState", true), ("FalseState", false)):
-                    await (await node.get_child(f"0:{prop}")).write_value(
-                        ua.Variant(ua.LocalizedText(text), ua.VariantType.LocalizedText))
-            if writable:
-                await node.set_writable()
+                for pname, text in (("TrueState", true), ("FalseState", false)):
+                    prop(name, nid, pname, ua.LocalizedText(text),
+                         ua.VariantType.LocalizedText, O.LocalizedText)
             self._nodes.append(nid)
             self._types.append((vt, bool if kind == "Boolean" else int if kind == "Int32"
                                 else float))
+        for batch in (variables, properties):
+            for res in await server.iserver.isession.add_nodes(batch):
+                res.StatusCode.check()
         self._readonly = {n for n, s in zip(self._nodes, self.signals) if not s[3]}
         self._command_of = {n: s[0] for n, s in zip(self._nodes, self.signals) if s[3]}
 
