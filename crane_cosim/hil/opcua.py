@@ -466,7 +466,9 @@ class OpcuaServer:
         return got
 
     # -- life cycle ----------------------------------------------------------------------
-    def start(self, timeout: float = 30.0) -> None:
+    def start(self, timeout: float = 120.0) -> None:
+        """Start the server thread and wait until it serves (asyncua's own start takes 1-2 s
+        on a quiet machine and above 30 s on a loaded one: hence the generous bound)."""
         self._thread = threading.Thread(target=self._main, name="opcua", daemon=True)
         self._thread.start()
         if not self._ready.wait(timeout):
