@@ -467,8 +467,9 @@ class OpcuaServer:
 
     # -- life cycle ----------------------------------------------------------------------
     def start(self, timeout: float = 120.0) -> None:
-        """Start the server thread and wait until it serves (asyncua's own start takes 1-2 s
-        on a quiet machine and above 30 s on a loaded one: hence the generous bound)."""
+        """Start the server thread and wait until it serves (asyncua's own start, loading
+        the standard address space, took 21-36 s on the loaded 2-core development machine:
+        hence the generous bound)."""
         self._thread = threading.Thread(target=self._main, name="opcua", daemon=True)
         self._thread.start()
         if not self._ready.wait(timeout):
