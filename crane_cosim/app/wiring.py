@@ -150,7 +150,9 @@ class Attachments:
     ``checkpoint`` (a :class:`~.checkpoint.Checkpointer`), ``resume`` (a
     :class:`~.checkpoint.Resume`: the run continues from its state to the end; the CSV
     continues the earlier run's when found), ``checkpoint_options`` (the options a resume
-    must repeat; default :func:`~.checkpoint.run_options` of the run)."""
+    must repeat; default :func:`~.checkpoint.run_options` of the run), ``instances`` (an
+    :class:`~crane_cosim.engine.instances.InstancePool`: the FMU instances come from it,
+    kept ones renewed, and go back to it when the run closes; an ensemble worker's)."""
 
     manipulators: Sequence = ()
     observers: Sequence = ()
@@ -160,6 +162,7 @@ class Attachments:
     checkpoint: object = None
     resume: object = None
     checkpoint_options: dict | None = None
+    instances: object = None
 
 
 @dataclass
@@ -388,7 +391,8 @@ def wire(plan: RunPlan, recording: Recording | None = None,
     t_wall = time.perf_counter()
     try:
         ex = Execution.from_ssp(plan.system, step=plan.spec.step,
-                                parameters=plan.parameters, clock=attach.clock)
+                                parameters=plan.parameters, clock=attach.clock,
+                                instances=attach.instances)
     except BaseException:
         plan.close()
         raise

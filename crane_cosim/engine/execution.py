@@ -119,6 +119,8 @@ class Execution:
         self._initialized = False
         self._closed = False
         self._stop_requested = False
+        #: where the slaves go back to at :meth:`close` (an InstancePool), or None
+        self.instances = None
 
     # -- construction from an SSP ------------------------------------------------------------
     @classmethod
@@ -126,24 +128,29 @@ class Execution:
                  parameter_set: str | None = None, parameters: dict | None = None,
                  overrides: dict | None = None, start_time: float | None = None,
                  clock: Clock | None = None, logging: bool = True,
-                 algorithm=None) -> "Execution":
+                 algorithm=None, instances=None) -> "Execution":
         """Load ``ssp`` (a ``.ssp`` zip, a folder, or a loaded :class:`System`), instantiate
         every component as an FMU slave and take the parameter set ``parameter_set`` (None:
         the SSD's default binding, if any) plus ``overrides``
         (``{"component.variable": value}``). ``step`` defaults to the SSP's fixed step (the
         OSP annotation), else 10 ms; ``start_time`` to the SSD's default experiment.
         ``algorithm``: a factory as in :class:`Execution` (default
-        :class:`~.algorithm.FixedStepJacobi`)."""
+        :class:`~.algorithm.FixedStepJacobi`). ``instances``: an
+        :class:`~.instances.InstancePool` the FMU instances are taken from (kept ones,
+        renewed) and given back to by :meth:`close` (None: new ones, freed at the end)."""
         system = ssp if isinstance(ssp, System) else load_system(ssp)
         slaves: dict[str, FMUSlave] = {}
         try:
             params = system.resolve_parameters(parameter_set, parameters, overrides)
             for name, comp in system.components.items():
-                slaves[name] = FMUSlave(name, comp.fmu, logging=logging)
+                slaves[name] = (FMUSlave(name, comp.fmu, logging=logging) if instances is None
+                                else instances.take(name, comp.fmu, logging=logging))
             h = step if step is not None else (system.base_step or 0.01)
             t0 = system.start_time if start_time is None else start_time
-            return cls(slaves, system.connections, h, t0, parameters=params, clock=clock,
-                       system=system, algorithm=algorithm)
+            ex = cls(slaves, system.connections, h, t0, parameters=params, clock=clock,
+                     system=system, algorithm=algorithm)
+            ex.instances = instances
+            return ex
         except BaseException:
             for s in slaves.values():
                 s.close()
@@ -334,8 +341,9 @@ class Execution:
 
     # -- the end --------------------------------------------------------------------------
     def close(self) -> None:
-        """Finish the observers, terminate and free every slave, remove unpacked files.
-        Safe to call more than once, and after any failure."""
+        """Finish the observers, terminate and free every slave (or give it back to the
+        :attr:`instances` pool), remove unpacked files. Safe to call more than once, and
+        after any failure."""
         if self._closed:
             return
         self._closed = True
@@ -346,7 +354,10 @@ class Execution:
             errors.append(e)
         for s in self.slaves.values():
             try:
-                s.close()
+                if self.instances is not None:
+                    self.instances.give(s)        # kept for the next run
+                else:
+                    s.close()
             except Exception as e:  # noqa: BLE001
                 errors.append(e)
         if self.system is not None:

@@ -145,6 +145,7 @@ class FMUSlave:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.name)
+        self._logging = logging
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=cb,
                                                               loggingOn=logging))
         self._alive = True
@@ -288,6 +289,42 @@ class FMUSlave:
         message number ``since``."""
         raise SlaveError(self.name, self._t, _STATUS.get(status, "error"),
                          self._explain(what, since)) from None
+
+    # -- reuse (crane_cosim.engine.instances) --------------------------------------------
+    def renew(self, how: str = "reset") -> None:
+        """Make this instance as a new one, for another run in the same process: ``"reset"``
+        terminates it (where it can) and calls ``fmi2Reset`` (back to the Instantiated
+        state: every value is its start value again); ``"reinstantiate"`` frees it and
+        instantiates it anew from the same unpacked folder (the library stays loaded, the
+        model description is not read again). The messages of the run before are dropped.
+        A :class:`SlaveError` if the FMU refuses: the instance is then closed."""
+        if how not in ("reset", "reinstantiate"):
+            raise ValueError(f"renew {how!r}: 'reset' or 'reinstantiate'")
+        if not self._alive:
+            raise SlaveError(self.name, self._t, "error", "renew: the instance is closed")
+        self.messages.clear()
+        self._t = 0.0
+        try:
+            if how == "reset":
+                try:
+                    self.fmu.terminate()
+                except Exception:  # noqa: BLE001 - a refused instance may not terminate
+                    pass
+                self._call("reset", self.fmu.reset)
+            else:
+                try:
+                    self.fmu.terminate()
+                except Exception:  # noqa: BLE001
+                    pass
+                self._alive = False
+                self.fmu.fmi2FreeInstance(self.fmu.component)
+                self._call("instantiate", lambda: self.fmu.instantiate(
+                    callbacks=self._keep, loggingOn=self._logging))
+                self._alive = True
+                self._c = self.fmu.component
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
         """Terminate (if possible) and free the instance, then delete its files."""

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["Metrics", "METRICS", "run_sample"]
+__all__ = ["Metrics", "METRICS", "run_sample", "warm", "release"]
 
 #: the metric columns of the results table, in order
 METRICS = ["peak_swing_x_deg", "peak_swing_y_deg", "max_payload_offset_m",
@@ -30,12 +30,20 @@ METRICS = ["peak_swing_x_deg", "peak_swing_y_deg", "max_payload_offset_m",
 class Metrics:
     """Observer (every=1) of the :attr:`COLUMNS`: peaks over every communication point from
     the start (initial point included). ``slack_time_s``: the time the rope carried no load
-    (tension <= 0), counted per step (the step ending at a slack point)."""
+    (tension <= 0), counted per step (the step ending at a slack point).
+
+    A step only appends its row to a buffer; every :attr:`BATCH` rows (and at the end) numpy
+    reduces the buffer: the same operations on the same doubles as a row at a time
+    (``abs``, ``max``/``min`` with a NaN sticking, ``sqrt(dx*dx + dy*dy + dz*dz)`` in that
+    order), so the metrics are bitwise those of the per-row loop, at a fraction of its cost
+    per step (``bench/ensemble.py`` measures it)."""
 
     COLUMNS = ["crane.payload.swing.x", "crane.payload.swing.y", "crane.payload.offset",
                "crane.rope.tension", "crane.boom.head.deflection.x",
                "crane.boom.head.deflection.y", "crane.boom.head.deflection.z",
                "crane.slew.torque"]
+    #: rows buffered between two reductions
+    BATCH = 1024
 
     def __init__(self, step: float):
         self.step = step
@@ -47,25 +55,46 @@ class Metrics:
         self.t_min = math.inf
         self.slack_steps = 0
         self.samples = 0
+        self._buf: list[float] = []
+        self._n = 0                                 # rows in the buffer
+        self._limit = self.BATCH
 
     def sample(self, t, row):
-        sx, sy, off, ten, dx, dy, dz, tq = row
-        # keep the first NaN seen: max() against NaN would silently drop it
-        self.swing_x = _peak(self.swing_x, abs(sx))
-        self.swing_y = _peak(self.swing_y, abs(sy))
-        self.offset = _peak(self.offset, abs(off))
-        self.deflection = _peak(self.deflection, math.sqrt(dx * dx + dy * dy + dz * dz))
-        self.torque = _peak(self.torque, abs(tq))
-        self.t_max = _peak(self.t_max, ten)
-        self.t_min = _low(self.t_min, ten)
-        if self.samples and ten <= 0.0:
-            self.slack_steps += 1
-        self.samples += 1
+        self._buf.extend(row)
+        self._n += 1
+        if self._n >= self._limit:
+            self._reduce()
+
+    def _reduce(self) -> None:
+        n = self._n
+        if not n:
+            return
+        import numpy as np
+
+        a = np.array(self._buf, dtype=np.float64).reshape(n, len(self.COLUMNS))
+        self._buf.clear()
+        self._n = 0
+        sx, sy, off, ten, dx, dy, dz, tq = a.T
+        # np.max/np.min propagate a NaN, as _peak/_low keep the first one seen
+        self.swing_x = _peak(self.swing_x, float(np.max(np.abs(sx))))
+        self.swing_y = _peak(self.swing_y, float(np.max(np.abs(sy))))
+        self.offset = _peak(self.offset, float(np.max(np.abs(off))))
+        self.deflection = _peak(self.deflection,
+                                float(np.max(np.sqrt(dx * dx + dy * dy + dz * dz))))
+        self.torque = _peak(self.torque, float(np.max(np.abs(tq))))
+        self.t_max = _peak(self.t_max, float(np.max(ten)))
+        self.t_min = _low(self.t_min, float(np.min(ten)))
+        slack = ten <= 0.0
+        if not self.samples:                        # the initial point is no step's end
+            slack = slack[1:]
+        self.slack_steps += int(np.count_nonzero(slack))
+        self.samples += n
 
     def finish(self):
-        pass
+        self._reduce()
 
     def values(self) -> dict:
+        self._reduce()
         none = self.samples == 0
         return {"peak_swing_x_deg": math.nan if none else math.degrees(self.swing_x),
                 "peak_swing_y_deg": math.nan if none else math.degrees(self.swing_y),
@@ -87,21 +116,66 @@ def _low(a: float, b: float) -> float:
     return b if (b < a or b != b) and a == a else a
 
 
-def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
+#: ssp key -> (System, InstancePool) of this process (:func:`warm`)
+_WARM: dict[tuple, tuple] = {}
+
+
+def warm(ssp, how: str = "reset"):
+    """``(System, InstancePool)`` kept in this process for the SSP ``ssp`` (a ``.ssp`` or an
+    unpacked folder): loaded once, its FMUs unpacked once per content (the user cache) and
+    their instances kept across samples, renewed ``how``
+    (:class:`~crane_cosim.engine.instances.InstancePool`). A changed ``ssp`` file (size or
+    modification time) is loaded anew."""
+    from ..engine.instances import InstancePool
+    from ..engine.system import load_system
+
+    path = Path(ssp)
+    st = (path / "SystemStructure.ssd" if path.is_dir() else path).stat()
+    key = (str(path.resolve()), how)
+    got = _WARM.get(key)
+    if got is not None and got[0] == (st.st_size, st.st_mtime_ns):
+        return got[1], got[2]
+    if got is not None:
+        got[2].close()
+    system = load_system(path)
+    pool = InstancePool(how)
+    _WARM[key] = ((st.st_size, st.st_mtime_ns), system, pool)
+    return system, pool
+
+
+def release() -> None:
+    """Free every instance :func:`warm` keeps in this process."""
+    for _, _, pool in _WARM.values():
+        pool.close()
+    _WARM.clear()
+
+
+def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=(),
+               reuse: str | None = "reset") -> dict:
     """Run ``sample`` (from :func:`~.samples.expand`) on the SSP ``ssp`` (a ``.ssp`` or an
     unpacked folder); returns the row: ``sample_id``, the varied values, ``seed``, the
     metrics. With ``timeseries`` the row's ``timeseries`` holds the recorded CSV's bytes.
     ``hooks``: step hooks (returning False stops the run: the result is then incomplete,
     and ``interrupted`` is true). A sample may also name ``record`` (``"component.variable"``
     names) and ``output_interval`` (s, default 0.05): the row's ``signals`` then holds those
-    recorded columns and ``time`` as numpy arrays (what a calibration compares)."""
+    recorded columns and ``time`` as numpy arrays (what a calibration compares).
+    ``reuse``: the system and the FMU instances kept in this process across samples
+    (:func:`warm`), renewed by ``"reset"`` (fmi2Reset) or ``"reinstantiate"``; None: the
+    SSP loaded and the FMUs instantiated for this sample alone, freed after it."""
+    from ..app.names import system_name
     from ..app.wiring import Attachments, Recording, RunSpec, build_run
     from ..engine.ranges import RangeError
+    from ..engine.system import load_system
 
+    t0 = time.perf_counter()
+    if reuse:
+        system, instances = warm(ssp, reuse)
+    else:
+        system, instances = load_system(ssp), None
     metrics = Metrics(sample["step"])
+    columns = [system_name(c, system.components) for c in Metrics.COLUMNS]
     record = sample.get("record")
     tmp = tempfile.mkdtemp(prefix="crane-cosim-sample-") if timeseries else None
-    t0 = time.perf_counter()
     stopped = []
 
     def watch(ex):
@@ -114,7 +188,7 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
     try:
         try:
             wiring = build_run(
-                RunSpec(scenario=sample["scenario"], ssp=ssp,
+                RunSpec(scenario=sample["scenario"], ssp=system,
                         parameter_set=sample["parameter_set"], stop_time=sample["stop"],
                         step=sample["step"],
                         output_interval=sample.get("output_interval", 0.05),
@@ -122,8 +196,8 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=()) -> dict:
                         drives=dict(sample["drives"] or {})),
                 Recording(out_dir=tmp, name=sample["id"], record=record,
                           keep="all" if record else None, progress=False),
-                Attachments(observers=[(metrics, Metrics.COLUMNS, 1)],
-                            hooks=[watch] if hooks else ()))
+                Attachments(observers=[(metrics, columns, 1)],
+                            hooks=[watch] if hooks else (), instances=instances))
         except RangeError as e:
             # a value outside its FMU's declared range: refused before anything ran, a
             # result as a refusal of the model is (no step, no metric)
