@@ -13,7 +13,7 @@ from pathlib import Path
 
 from distributed import WorkerPlugin
 
-__all__ = ["SSPUpload", "run_on_worker"]
+__all__ = ["SSPUpload", "run_on_worker", "run_batch_on_worker"]
 
 #: digest -> unpacked SSP folder on this worker
 _UPLOADED: dict[str, Path] = {}
@@ -65,3 +65,22 @@ def run_on_worker(sample: dict, digest: str, timeseries: bool) -> dict:
     row["worker_pid"] = os.getpid()                 # journal only (not a table column)
     row["worker_max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return row
+
+
+def run_batch_on_worker(samples: list, digest: str, timeseries: bool, retries: int = 0) -> list:
+    """The task of a batch: its samples one after the other on the SSP uploaded under
+    ``digest`` (:func:`~.runner.run_batch`: the worker's kept instances), their rows in
+    order; a sample that raised is ``{"sample_id": ..., "failed": "Type: message"}``."""
+    from .runner import run_batch
+
+    root = _UPLOADED.get(digest)
+    if root is None:
+        raise RuntimeError(f"the SSP {digest[:16]} was not uploaded to this worker")
+    rows = run_batch(samples, root, timeseries, retries=retries)
+    import resource
+
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    for row in rows:
+        row["worker_pid"] = os.getpid()             # journal only (not table columns)
+        row["worker_max_rss_mb"] = rss
+    return rows

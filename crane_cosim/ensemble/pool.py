@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..engine.files import atomic_write, zip_bytes
-from .runner import METRICS, run_sample
+from .runner import METRICS, batch_size, run_sample
 from .samples import expand, fmu_identity
 from .spec import Spec, validate_spec
 from .table import ResultsTable
@@ -229,8 +229,10 @@ def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
               retries=retries, log=log) as pool:
         rep.dashboard = pool.dashboard
         client = pool.client
-        futures = {pool.submit(s, timeseries, key=f"crane-cosim-{s['id']}"): s["id"]
-                   for s in todo}
+        futures = {}
+        for batch in pool.batches(todo):
+            fut = pool.submit_batch(batch, timeseries)
+            futures[fut] = [s["id"] for s in batch]
         ac = as_completed(futures, with_results=True, raise_errors=False)
         while not ac.is_empty():
             if stop():
@@ -243,14 +245,20 @@ def _distributed(todo, prep, workers, scheduler, timeseries, retries, on_result,
                 continue
             for fut, result in batch:
                 if fut.status == "finished":
-                    on_result(result)
+                    for row in result:
+                        if "failed" in row:
+                            rep.failed[row["sample_id"]] = row["failed"]
+                            log(f"sample {row['sample_id']} failed: {row['failed']}")
+                        else:
+                            on_result(row)
                 else:
                     err = result[1] if isinstance(result, tuple) and len(result) > 1 else result
-                    rep.failed[futures[fut]] = f"{type(err).__name__}: {err}"
-                    log(f"sample {futures[fut]} failed: {type(err).__name__}: "
-                        f"{' '.join(str(err).split())}")
+                    for sid in futures[fut]:
+                        rep.failed[sid] = f"{type(err).__name__}: {err}"
+                        log(f"sample {sid} failed: {type(err).__name__}: "
+                            f"{' '.join(str(err).split())}")
                 if bar is not None:
-                    bar.update()
+                    bar.update(len(futures[fut]))
 
 
 class Interrupted(Exception):
@@ -329,6 +337,32 @@ class Pool:
             raise
         return self
 
+    @property
+    def n_workers(self) -> int:
+        """Workers of the cluster now (the embedded cluster's number before it starts)."""
+        if self.client is not None:
+            try:
+                return max(1, len(self.client.scheduler_info()["workers"]))
+            except Exception:  # noqa: BLE001 - an unreachable scheduler: one worker
+                return 1
+        return self.workers or os.cpu_count() or 1
+
+    def batches(self, samples: list[dict]) -> list[list[dict]]:
+        """``samples`` cut into the tasks a worker runs in one go (:func:`~.runner.batch_size`:
+        short samples share a task, so the scheduler's cost per sample stays small),
+        in order."""
+        n = batch_size(samples, self.n_workers)
+        return [samples[i:i + n] for i in range(0, len(samples), n)]
+
+    def submit_batch(self, samples: list[dict], timeseries: bool = False):
+        """Samples run one after the other on one worker's kept instances, as a future of
+        their rows (a sample that raised: ``{"sample_id", "failed"}``); not in serial mode."""
+        from ._dask import run_batch_on_worker
+
+        return self.client.submit(run_batch_on_worker, samples, self.digest, timeseries,
+                                  self.retries, pure=False, retries=self.retries,
+                                  key=f"crane-cosim-{samples[0]['id']}-{len(samples)}")
+
     def submit(self, sample: dict, timeseries: bool = False, key: str | None = None):
         """One sample as a future of its row (not in serial mode)."""
         from ._dask import run_on_worker
@@ -356,7 +390,8 @@ class Pool:
             return rows
         from distributed import wait
 
-        futures = [self.submit(s, timeseries) for s in samples]
+        batches = self.batches(samples)
+        futures = [self.submit_batch(b, timeseries) for b in batches]
         try:
             pending = futures
             while pending:
@@ -371,12 +406,16 @@ class Pool:
             self.client.cancel(futures)
             raise
         rows = []
-        for s, f in zip(samples, futures):
+        for b, f in zip(batches, futures):
             if f.status != "finished":
                 err = f.exception()
-                raise EvaluationFailed(f"sample {s['id']} failed: {type(err).__name__}: "
+                raise EvaluationFailed(f"sample {b[0]['id']} failed: {type(err).__name__}: "
                                        f"{' '.join(str(err).split())}")
-            rows.append(f.result())
+            for row in f.result():
+                if "failed" in row:
+                    raise EvaluationFailed(f"sample {row['sample_id']} failed: "
+                                           f"{row['failed']}")
+                rows.append(row)
         return rows
 
     def close(self) -> None:

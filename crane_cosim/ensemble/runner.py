@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["Metrics", "METRICS", "run_sample", "warm", "release"]
+__all__ = ["Metrics", "METRICS", "run_sample", "run_batch", "batch_size", "warm", "release"]
 
 #: the metric columns of the results table, in order
 METRICS = ["peak_swing_x_deg", "peak_swing_y_deg", "max_payload_offset_m",
@@ -219,3 +219,43 @@ def run_sample(sample: dict, ssp, timeseries: bool = False, hooks=(),
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+#: a batch (one task of a distributed sweep) holds about this many communication steps of
+#: samples: at ~150 us a step, seconds of work against the scheduler's milliseconds a task
+TASK_STEPS = 20_000
+#: ... but the sweep is cut into at least this many tasks per worker (load balance: no
+#: worker idles long at the end)
+TASKS_PER_WORKER = 4
+
+
+def batch_size(samples: list, workers: int) -> int:
+    """Samples per task for ``samples`` on ``workers`` workers: :data:`TASK_STEPS` steps'
+    worth, at most an even share of :data:`TASKS_PER_WORKER` tasks per worker, at least 1."""
+    if not samples:
+        return 1
+    steps = max(1, max(round(s["stop"] / s["step"]) for s in samples))
+    by_cost = max(1, TASK_STEPS // steps)
+    by_share = max(1, len(samples) // (TASKS_PER_WORKER * max(1, workers)))
+    return max(1, min(by_cost, by_share))
+
+
+def run_batch(samples: list, ssp, timeseries: bool = False, retries: int = 0,
+              reuse: str | None = "reset") -> list:
+    """:func:`run_sample` of each of ``samples`` in order, on this process's kept
+    instances; a sample that raises (not a refusal of the model: that is a row) is tried
+    again ``retries`` times on new instances, then given as
+    ``{"sample_id": ..., "failed": "Type: message"}`` so that the batch's other rows
+    survive."""
+    rows = []
+    for s in samples:
+        for attempt in range(retries + 1):
+            try:
+                rows.append(run_sample(s, ssp, timeseries, reuse=reuse))
+                break
+            except Exception as e:  # noqa: BLE001 - reported per sample, below
+                release()                          # the next try on new instances
+                if attempt == retries:
+                    rows.append({"sample_id": s["id"],
+                                 "failed": f"{type(e).__name__}: {' '.join(str(e).split())}"})
+    return rows

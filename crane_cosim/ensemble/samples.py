@@ -69,8 +69,10 @@ def expand(spec: Spec, system, fmus: dict) -> list[dict]:
     """The samples of a validated ``spec`` on ``system``: dicts (picklable, what a worker
     runs) with ``id``, ``values`` (varied key -> value), ``seed``, ``overrides`` (every
     override of the run), ``scenario``, ``parameter_set``, ``drives``, ``stop``, ``step``."""
+    from ..app.names import system_name
     from ..app.scenarios import SCENARIOS
 
+    comps = list(system.components)
     sc = SCENARIOS[spec.scenario] if spec.scenario else None
     pset = spec.parameter_set or (sc.parameter_set if sc else None)
     base = {c: dict(v) for c, v in (system.parameters(pset).items()
@@ -93,9 +95,9 @@ def expand(spec: Spec, system, fmus: dict) -> list[dict]:
                     over[SEED_KEY] = seed
                 params = {c: dict(v) for c, v in base.items()}
                 for k, v in over.items():
-                    comp, _, var = k.partition(".")
+                    comp, _, var = system_name(k, comps).partition(".")
                     params[comp][var] = v
-                comp, _, var = SEED_KEY.partition(".")
+                comp, _, var = system_name(SEED_KEY, comps).partition(".")
                 run_seed = params.get(comp, {}).get(var)
                 sid = sample_id(params, drives, spec.stop, spec.step, fmus)
                 if sid in seen:

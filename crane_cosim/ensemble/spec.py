@@ -216,6 +216,7 @@ def validate_spec(spec: Spec, system) -> None:
     to the parameters' types (an integer literal for a Real becomes a float): every key a
     parameter of a component, Real for [lhs], Integer for the seed; the scenario or
     parameter set known; the stop time a whole number of steps."""
+    from ..app.names import system_name
     from ..app.run import check_grid
     from ..app.scenarios import SCENARIOS
 
@@ -243,10 +244,12 @@ def validate_spec(spec: Spec, system) -> None:
         raise err("stop", str(e)) from None
     spec.stop = stop
     types = parameter_types(system)
+    comps = list(system.components)
 
     def coerce(table, key, value):
         label = f'[{table}] "{key}"' if table else key
-        typ = parameter_type(types, key, label, err)
+        # the spec's names in this system (a one-component CraneWindOne.ssp: app/names.py)
+        typ = parameter_type(types, system_name(key, comps), label, err)
         if typ == "Real" and _num(value):
             return float(value)
         if typ == "Integer" and _int(value):
@@ -262,7 +265,8 @@ def validate_spec(spec: Spec, system) -> None:
     if spec.lhs:
         for k in spec.lhs.bounds:
             coerce("lhs", k, 0.0)
-            if types[k.partition(".")[0]][k.partition(".")[2]] != "Real":
+            comp, _, var = system_name(k, comps).partition(".")
+            if types[comp][var] != "Real":
                 raise err(f'[lhs] "{k}"', "a Latin hypercube varies Real parameters only")
     spec.fixed = {k: coerce("set", k, v) for k, v in spec.fixed.items()}
     if spec.seeds is not None:
@@ -270,7 +274,7 @@ def validate_spec(spec: Spec, system) -> None:
         for s in spec.seeds:
             coerce("seeds", SEED_KEY, s)
     for key in spec.drives:
-        comp, _, var = key.partition(".")
+        comp, _, var = system_name(key, comps).partition(".")
         if comp not in system.components:
             raise err(f"[drives] {key}", f"the SSP has no component {comp!r}")
 
