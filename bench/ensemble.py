@@ -1,23 +1,32 @@
-"""Benchmark: sweep throughput serially and on an embedded LocalCluster, per-sample
-overhead, memory per worker.
+"""Benchmark: sweeps of 150 s paper samples against a lean fmpy loop of the same steps;
+kept instances (fmi2Reset / re-instantiation / new ones); the metrics observer's cost; serial
+and 2-worker throughput; memory per worker. Issue 27.
 
-Prints, for sweeps of the ``paper-slew-50t`` run (150 s of simulated time, 10 ms steps; the
-payload mass varied so every sample is a distinct run):
+Prints, from one run (the ``paper-slew-50t`` case, 150 s of simulated time at 10 ms = 15000
+steps, the payload mass varied so every sample is a distinct run):
 
-1. a bare run: the ``crane_cosim.run`` call of the same case in a fresh process, no CSV, nothing
-   kept (wall and CPU; median of 3);
-2. ``crane-cosim sweep --workers 0`` (serially in one process) and ``--workers 2``
-   (LocalCluster, 2 worker processes), each with N and 2N samples: wall time of the whole
-   command, samples per minute, the mean sample wall time inside the sweep (``wall_s``);
-3. the CPU per extra sample, ``(CPU(2N) - CPU(N)) / N`` over the command and all its
-   processes (scheduler, nannies, workers), against the bare run's CPU: the per-sample
-   overhead of the sweep without its fixed start-up cost, which is printed apart; CPU
-   rather than wall so that it holds on a loaded machine;
-4. the speed-up 2 workers / serial, measured (wall) and from CPU per sample on 2 idle
-   cores; memory: the largest max RSS of a worker process (``worker_max_rss_mb``).
+1. the **lean loop**: the two FMUs stepped by fmpy's ``FMU2Slave`` with nothing but the
+   FMI calls the coupling needs (preallocated ctypes arrays, one ``fmi2SetReal``, two
+   ``fmi2DoStep``, two ``fmi2GetReal`` and the wind's ``fmi2SetReal`` per step; the slew
+   profile evaluated in the loop), the same parameters and steps; in a fresh process, the
+   FMUs already unpacked, instantiation not counted; best of 2;
+2. in one process, samples run by :func:`crane_cosim.ensemble.runner.run_sample`: the
+   start-up of a sample (a 1-step sample) on new instances, on kept instances renewed by
+   ``fmi2Reset`` and by re-instantiation, and a 150 s sample's wall and CPU time on kept
+   instances, against (1);
+3. the metrics observer: the master loop of a 150 s sample with and without it, per step;
+4. ``crane-cosim sweep --workers 0`` and ``--workers 2`` of ``--samples`` samples: wall
+   time of the command, samples per minute, CPU of the command and its processes per
+   sample; the speed-up 2 workers / serial; the max RSS of each worker after each of its
+   samples (flat when nothing leaks);
+5. with ``--one``: the same serial sweep on CraneWindOne.ssp (the one-FMU system);
+6. with ``--envelope N``: N samples of the 1000-sample envelope (5 payloads x 8 winds x
+   5 directions x 5 seeds, 60 s each) on 2 workers, and the time the 1000 would take at
+   that rate.
 
-Run: ``python bench/ensemble.py [--samples 12] [--stop 150]`` (builds what is missing).
-Numbers from a loaded 2-core machine vary; run it on a quiet one for the README.
+Run: ``python bench/ensemble.py [--build DIR] [--samples 12] [--one] [--envelope 40]``.
+The machine is shared: the load average is printed beside the numbers; CPU times hold
+better than wall times on a loaded machine.
 """
 
 from __future__ import annotations
@@ -39,88 +48,274 @@ from bench_common import EXE
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-_BARE = textwrap.dedent("""
+SCENARIO = "paper-slew-50t"
+
+_LEAN = textwrap.dedent("""
     import json, sys, time
-    from crane_cosim import run
-    c = time.process_time()
-    r = run("paper-slew-50t", ssp=sys.argv[1], stop_time=float(sys.argv[2]), out_dir=None,
-            keep=None, progress=False)
-    assert r.ok, r.error
-    print(json.dumps({"wall": r.wall_time, "cpu": time.process_time() - c}))
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+    from crane_cosim.app.wiring import RunSpec, plan_run
+    from crane_cosim.engine.unpack import unpacked_fmu
+    ssp, stop, scenario = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+    plan = plan_run(RunSpec(scenario=scenario, ssp=ssp, stop_time=stop))
+    system, h = plan.system, plan.spec.step
+    (key, prof), = plan.profiles.items()
+    best = None
+    for rep in range(2):
+        slaves, vrs, types = {}, {}, {}
+        for name, comp in system.components.items():
+            d = str(unpacked_fmu(comp.fmu))
+            md = read_model_description(d)
+            vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
+            types[name] = {v.name: v.type for v in md.modelVariables}
+            s = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            s.instantiate()
+            slaves[name] = s
+        for name, s in slaves.items():
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            for k, v in plan.parameters[name].items():
+                vr, typ = [vrs[name][k]], types[name][k]
+                if typ == "Real":
+                    s.setReal(vr, [float(v)])
+                elif typ == "Integer":
+                    s.setInteger(vr, [int(v)])
+                elif typ == "Boolean":
+                    s.setBoolean(vr, [bool(v)])
+                else:
+                    s.setString(vr, [str(v)])
+        for s in slaves.values():
+            s.exitInitializationMode()
+        cr, wi = slaves["crane"], slaves["wind"]
+        conns = system.connections
+        c_out = [vrs["crane"][c.output] for c in conns if c.source == "crane"]
+        w_in = [vrs["wind"][c.input] for c in conns if c.source == "crane"]
+        w_out = [vrs["wind"][c.output] for c in conns if c.source == "wind"]
+        c_in = [vrs["crane"][key[1]]] + [vrs["crane"][c.input] for c in conns
+                                         if c.source == "wind"]
+        def arr(v):
+            return (fmi2ValueReference * len(v))(*v), (fmi2Real * len(v))(), len(v)
+        ci, ci_v, nci = arr(c_in); co, co_v, nco = arr(c_out)
+        wii, _, nwi = arr(w_in); wo, wo_v, nwo = arr(w_out)
+        f = lambda s, n: s._functions[n]
+        cS, cG, cD = f(cr, "fmi2SetReal"), f(cr, "fmi2GetReal"), f(cr, "fmi2DoStep")
+        wS, wG, wD = f(wi, "fmi2SetReal"), f(wi, "fmi2GetReal"), f(wi, "fmi2DoStep")
+        cc, wc = cr.component, wi.component
+        wG(wc, wo, nwo, wo_v)
+        n = plan.n_steps
+        w0, c0 = time.perf_counter(), time.process_time()
+        for k in range(n):
+            t = k * h
+            ci_v[0] = prof(t + h)
+            ci_v[1:] = wo_v[:]
+            cS(cc, ci, nci, ci_v)
+            cD(cc, t, h, 1)
+            wD(wc, t, h, 1)
+            wG(wc, wo, nwo, wo_v)
+            cG(cc, co, nco, co_v)
+            wS(wc, wii, nwi, co_v)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        for s in slaves.values():
+            s.terminate(); s.freeInstance()
+        if best is None or cpu < best["cpu"]:
+            best = {"wall": wall, "cpu": cpu, "steps": n}
+    print(json.dumps(best))
+""")
+
+_INPROC = textwrap.dedent("""
+    import json, statistics, sys, time
+    from crane_cosim.app.names import system_name
+    from crane_cosim.app.wiring import Attachments, Recording, RunSpec, build_run
+    from crane_cosim.ensemble.pool import prepare
+    from crane_cosim.ensemble.runner import Metrics, run_sample, warm
+    from crane_cosim.ensemble.spec import parse_spec
+    ssp, stop, scenario, n = sys.argv[1], float(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+    def spec(stop, k):
+        return parse_spec({"scenario": scenario, "stop": stop, "grid": {
+            "crane.payload.mass": [20000.0 + 500.0 * i for i in range(k)]}}, name="b")
+    out = {}
+    short = prepare(spec(0.05, 6), ssp)
+    root = short.system.root
+    for how in (None, "reset", "reinstantiate"):
+        cpu, wall = [], []
+        for s in short.samples:
+            w0, c0 = time.perf_counter(), time.process_time()
+            run_sample(s, root, reuse=how)
+            wall.append(time.perf_counter() - w0); cpu.append(time.process_time() - c0)
+        # the first of a kept pool makes the instances: the later ones are what repeats
+        k = 0 if how is None else 1
+        out[f"startup_{how}"] = {"wall": statistics.median(wall[k:]),
+                                 "cpu": statistics.median(cpu[k:])}
+    long = prepare(spec(stop, n), ssp)
+    cpu, wall = [], []
+    for s in long.samples:
+        w0, c0 = time.perf_counter(), time.process_time()
+        r = run_sample(s, root, reuse="reset")
+        assert not r["refused"], r["reason"]
+        wall.append(time.perf_counter() - w0); cpu.append(time.process_time() - c0)
+    out["sample"] = {"wall": statistics.median(wall[1:]), "cpu": statistics.median(cpu[1:]),
+                     "n": len(cpu) - 1}
+    # the master loop of one sample with and without the metrics observer (alternated)
+    system, pool = warm(root, "reset")
+    cols = [system_name(c, system.components) for c in Metrics.COLUMNS]
+    loops = {"bare": [], "metrics": []}
+    for rep in range(2):
+        for what in ("bare", "metrics"):
+            obs = [(Metrics(0.01), cols, 1)] if what == "metrics" else []
+            w = build_run(RunSpec(scenario=scenario, ssp=system, stop_time=stop),
+                          Recording(out_dir=None, memory=False, progress=False),
+                          Attachments(observers=obs, instances=pool))
+            ex = w.execution
+            ex.initialize()
+            c0 = time.process_time()
+            ex.simulate_until(w.plan.end_time)
+            loops[what].append((time.process_time() - c0) / w.plan.n_steps)
+            ex.close()
+    out["loop"] = {k: min(v) for k, v in loops.items()}
+    print(json.dumps(out))
 """)
 
 
-def _cpu() -> float:
-    """CPU seconds (user + system) of every waited-for descendant so far."""
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _children_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
 
 
-def bare(ssp: Path, stop: float) -> tuple[float, float]:
-    """(wall, CPU) of the run() call."""
-    out = subprocess.run([sys.executable, "-c", _BARE, str(ssp), str(stop)], check=True,
-                         capture_output=True, text=True, timeout=600).stdout
-    d = json.loads(out.strip().splitlines()[-1])
-    return d["wall"], d["cpu"]
+def _json_run(code: str, *args) -> dict:
+    r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                       text=True, timeout=3600)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr[-3000:])
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def sweep(spec: Path, out: Path, ssp: Path, workers: int) -> tuple[float, float]:
-    """(wall, CPU of the command and its worker processes)."""
-    c = _cpu()
+def sweep(spec: Path, out: Path, ssp: Path, workers: int) -> tuple[float, float, list]:
+    """(wall, CPU of the command and all its processes, journal rows)."""
+    c = _children_cpu()
     t = time.perf_counter()
-    subprocess.run([*EXE, "sweep", str(spec), "--out",
-                    str(out), "--ssp", str(ssp), "--workers", str(workers), "--no-progress"],
-                   check=True, capture_output=True, timeout=3600)
-    return time.perf_counter() - t, _cpu() - c
+    subprocess.run([*EXE, "sweep", str(spec), "--out", str(out), "--ssp", str(ssp),
+                    "--workers", str(workers), "--no-progress"], check=True,
+                   capture_output=True, timeout=7200)
+    wall, cpu = time.perf_counter() - t, _children_cpu() - c
+    rows = [json.loads(x) for x in (out / "samples.journal.jsonl").read_text().splitlines()]
+    return wall, cpu, rows
+
+
+def ok(cond: bool) -> str:
+    return "met" if cond else "NOT met"
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--samples", type=int, default=12, help="N (the sweeps run N and 2N)")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--build", type=Path, help="a build folder (CraneWind.ssp, "
+                    "CraneWindOne.ssp); default the one crane-cosim run uses")
+    ap.add_argument("--samples", type=int, default=12, help="samples per sweep")
     ap.add_argument("--stop", type=float, default=150.0)
+    ap.add_argument("--one", action="store_true", help="also sweep CraneWindOne.ssp")
+    ap.add_argument("--envelope", type=int, default=0, metavar="N",
+                    help="run N samples of the 1000-sample envelope on 2 workers")
     a = ap.parse_args()
-    from crane_cosim.app.run import default_ssp
+    if a.build is None:
+        from crane_cosim.app.run import default_ssp
 
-    ssp = default_ssp()
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    bares = [bare(ssp, a.stop) for _ in range(3)]
-    b_wall = statistics.median(w for w, _ in bares)
-    b_cpu = statistics.median(c for _, c in bares)
-    print(f"bare run() of paper-slew-50t, {a.stop:g} s (fresh process, median of 3): "
-          f"{b_wall:.3f} s wall, {b_cpu:.3f} s CPU")
+        a.build = default_ssp().parent
+    ssp = a.build / "CraneWind.ssp"
+    print(f"[{load()}] on {os.cpu_count()} cores; {SCENARIO}, {a.stop:g} s samples "
+          f"({round(a.stop / 0.01)} steps of 10 ms); build {a.build}")
+
+    lean = _json_run(_LEAN, ssp, a.stop, SCENARIO)
+    print(f"1. lean two-FMU fmpy loop, {lean['steps']} steps: {lean['wall']:.3f} s wall, "
+          f"{lean['cpu']:.3f} s CPU ({lean['cpu'] / lean['steps'] * 1e6:.1f} us CPU a step)"
+          f"  [{load()}]")
+
+    inp = _json_run(_INPROC, ssp, a.stop, SCENARIO, min(a.samples, 6) + 1)
+    print("2. one process, run_sample:")
+    for how, label in (("None", "new instances, SSP loaded (reuse=None)"),
+                       ("reset", "kept instances, fmi2Reset"),
+                       ("reinstantiate", "kept instances, re-instantiated")):
+        s = inp[f"startup_{how}"]
+        print(f"   start-up of a sample, {label:40} {s['wall'] * 1e3:7.1f} ms wall "
+              f"{s['cpu'] * 1e3:7.1f} ms CPU")
+    s = inp["sample"]
+    print(f"   {a.stop:g} s sample on kept instances (median of {s['n']}): {s['wall']:.3f} s "
+          f"wall, {s['cpu']:.3f} s CPU = {s['cpu'] / lean['cpu']:.2f}x the lean loop's CPU "
+          f"(target <= 1.15: {ok(s['cpu'] / lean['cpu'] <= 1.15)}); wall "
+          f"{s['wall'] / lean['wall']:.2f}x its wall  [{load()}]")
+    lp = inp["loop"]
+    extra = lp["metrics"] - lp["bare"]
+    print(f"3. master loop a step: {lp['bare'] * 1e6:.1f} us CPU bare, "
+          f"{lp['metrics'] * 1e6:.1f} us with the metrics observer: it costs "
+          f"{extra * 1e6:+.1f} us = {100 * extra / lp['bare']:+.1f} % of a step")
+
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        masses = [20000.0 + 1000.0 * i for i in range(a.samples)]
+        spec = tmp / "bench.toml"
+        spec.write_text(f'scenario = "{SCENARIO}"\nstop = {a.stop}\n[grid]\n'
+                        f'"crane.payload.mass" = {masses}\n')
         res = {}
-        for workers in (0, 2):
-            for n in (a.samples, 2 * a.samples):
-                masses = [20000.0 + 1000.0 * i for i in range(n)]
-                spec = tmp / f"bench{n}.toml"
-                spec.write_text(f'scenario = "paper-slew-50t"\nstop = {a.stop}\n[grid]\n'
-                                f'"crane.payload.mass" = {masses}\n')
-                out = tmp / f"out{workers}-{n}"
-                wall, cpu = sweep(spec, out, ssp, workers)
-                rows = [json.loads(x) for x in (out / "samples.journal.jsonl").read_text()
-                        .splitlines()]
-                assert len(rows) == n and not any(r["refused"] for r in rows)
-                rss = max((r.get("worker_max_rss_mb", 0) for r in rows), default=0)
-                res[workers, n] = (wall, cpu, rss, sum(r["wall_s"] for r in rows) / n)
-            (w1, c1, _, _), (w2, c2, rss, inner) = res[workers, a.samples], \
-                res[workers, 2 * a.samples]
-            n = a.samples
-            marginal = (c2 - c1) / n
-            label = "serial (--workers 0)" if workers == 0 else f"LocalCluster, {workers} workers"
-            print(f"{label}:\n"
-                  f"  {2 * n} samples in {w2:.2f} s wall = {60 * 2 * n / w2:.1f} samples/min "
-                  f"({n} in {w1:.2f} s); mean sample wall_s {inner:.3f} s")
-            print(f"  CPU per extra sample {marginal:.3f} s = bare run() "
-                  f"{100 * (marginal - b_cpu) / b_cpu:+.1f} %; fixed cost (start-up, "
-                  f"cluster, upload) {c1 - n * marginal:.2f} s CPU"
-                  + (f"; worker max RSS {rss:.0f} MB" if rss else ""))
-            res[workers, "marginal"] = marginal
-        print(f"speed-up, 2 workers / serial, {2 * a.samples} samples: "
-              f"{res[0, 2 * a.samples][0] / res[2, 2 * a.samples][0]:.2f}x measured (load "
-              f"average now {os.getloadavg()[0]:.2f}); on 2 idle cores, from CPU per sample: "
-              f"{2 * res[0, 'marginal'] / res[2, 'marginal']:.2f}x")
+        systems = [("CraneWind.ssp", ssp, 0), ("CraneWind.ssp", ssp, 2)]
+        if a.one:
+            systems.append(("CraneWindOne.ssp", a.build / "CraneWindOne.ssp", 0))
+        print(f"4. crane-cosim sweep, {a.samples} samples:")
+        for name, path, workers in systems:
+            wall, cpu, rows = sweep(spec, tmp / f"out-{name}-{workers}", path, workers)
+            assert len(rows) == a.samples and not any(r["refused"] for r in rows)
+            res[name, workers] = wall
+            inner = statistics.median(r["wall_s"] for r in rows[1:] or rows)
+            label = "serial (--workers 0)" if workers == 0 else f"{workers} workers"
+            print(f"   {name} {label}: {wall:.2f} s = {60 * a.samples / wall:.1f} samples/min; "
+                  f"{cpu / a.samples:.3f} s CPU a sample (all processes); median sample "
+                  f"wall_s {inner:.3f} s = {inner / lean['wall']:.2f}x the lean loop's wall"
+                  f"  [{load()}]")
+            if workers:
+                by_pid = {}
+                for r in rows:
+                    by_pid.setdefault(r["worker_pid"], []).append(r["worker_max_rss_mb"])
+                for pid, rss in by_pid.items():
+                    print(f"     worker {pid}: {len(rss)} samples, max RSS "
+                          f"{' '.join(f'{x:.0f}' for x in rss)} MB")
+        serial = res["CraneWind.ssp", 0]
+        rate = 60 * a.samples / serial
+        print(f"   serial throughput {rate:.1f} samples/min = {rate / 36.6:.2f}x issue 27's "
+              f"36.6 (target >= 2.5x: {ok(rate >= 2.5 * 36.6)})")
+        sp = serial / res["CraneWind.ssp", 2]
+        print(f"   speed-up 2 workers / serial: {sp:.2f}x (target >= 1.85: {ok(sp >= 1.85)}; "
+              f"2 cores shared with other work: {load()})")
+        if a.envelope:
+            out = tmp / "envelope"
+            w = ("--masses", "5000,10000,20000,30000,40000",
+                 "--winds", "0,3,6,9,12,15,18,21",
+                 "--directions", "0,45,90,135,180", "--seeds", "5")
+            # N of the 1000: a prefix of the same runs (the first payloads' samples)
+            cmd = [*EXE, "envelope", *w, "--workers", "2", "--out", str(out),
+                   "--no-progress", "--ssp", str(ssp)]
+            t = time.perf_counter()
+            p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 start_new_session=True)
+            journal = out / "samples.journal.jsonl"
+            try:
+                while p.poll() is None:
+                    if journal.exists() and len(journal.read_text().splitlines()) >= a.envelope:
+                        break
+                    time.sleep(0.5)
+            finally:
+                if p.poll() is None:
+                    import signal
+
+                    os.killpg(p.pid, signal.SIGINT)
+                    p.wait(120)
+            wall = time.perf_counter() - t
+            done = len(journal.read_text().splitlines()) if journal.exists() else 0
+            print(f"6. envelope, {done} of its 1000 samples (60 s each) on 2 workers in "
+                  f"{wall:.1f} s (cluster start included): 1000 would take "
+                  f"{wall / max(done, 1) * 1000 / 60:.1f} min at this rate (target <= 15: "
+                  f"{ok(wall / max(done, 1) * 1000 <= 900)})  [{load()}]")
 
 
 if __name__ == "__main__":

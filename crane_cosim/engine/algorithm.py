@@ -85,6 +85,7 @@ class FixedStepJacobi:
         self._started = False
         self.observers: list[tuple[Observer, int, list[tuple[str, str]]]] = []
         self._obs: list = []
+        self._moves = None
         self._planned = False
         self.k = 0
 
@@ -177,8 +178,10 @@ class FixedStepJacobi:
         for c in self.connections:
             slot = self._in_names[c.target].index(c.input)
             by_source.setdefault(c.source, []).append((c.output, c.target, slot))
+        self._out_names = {}
         for src, items in by_source.items():
             refs = self.slaves[src].refs([o for o, _, _ in items])
+            self._out_names[id(self.slaves[src])] = [o for o, _, _ in items]
             self._out.append((self.slaves[src], refs,
                               [(t, s, self._ofilt_index.get((src, o))) for o, t, s in items]))
         self._obs = []
@@ -190,11 +193,48 @@ class FixedStepJacobi:
                 for i, (s, v) in enumerate(cols):
                     groups.setdefault(s, []).append((i, v))
                 plans[key] = ([(self.slaves[s], self.slaves[s].refs([v for _, v in g]),
-                                [i for i, _ in g]) for s, g in groups.items()],
+                                [i for i, _ in g], [v for _, v in g], [None])
+                               for s, g in groups.items()],
                               [(i, self._ofilt_index[c]) for i, c in enumerate(cols)
                                if c in self._ofilt_index])
             self._obs.append((obs, every, plans[key], [f"{s}.{v}" for s, v in cols]))
+        self._plan_moves()
         self._planned = True
+
+    def _plan_moves(self):
+        """The stepping path's data movement (no change detection there: the values are
+        those :meth:`_transfer` moves): per source one read, its values going to runs of
+        consecutive slots of one target by slice assignment; the columns of an observer
+        that samples every step, from the same slave, ride on that read (one FMI call
+        instead of two; the observer then takes them instead of reading). With output
+        filters: None (the general path)."""
+        self._moves = None
+        if self._out_filters:
+            return
+        every_step = {}                          # slave -> the first every-step read group
+        for _o, every, (reads, _), _ in self._obs:
+            if every == 1:
+                for group in reads:
+                    every_step.setdefault(id(group[0]), group)
+        moves = []
+        for slave, refs, dests in self._out:
+            runs = []
+            for i, (tgt, slot, _) in enumerate(dests):
+                last = runs[-1] if runs else None
+                if last and last[0] is self._in_buf[tgt] and i == last[1] + last[3] \
+                        and slot == last[2] + last[3]:
+                    last[3] += 1
+                else:
+                    runs.append([self._in_buf[tgt], i, slot, 1])
+            group = every_step.pop(id(slave), None)
+            ride = None
+            if group is not None:
+                names = [self._out_names[id(slave)][i] for i in range(len(dests))]
+                refs = slave.refs(names + group[3])
+                ride = (len(dests), group[4])
+            moves.append((slave.get_reals, refs,
+                          [(b, i, i + n, slot, slot + n) for b, i, slot, n in runs], ride))
+        self._moves = moves
 
     def _filter_outputs(self, t):
         """What the system sees of the filtered outputs at ``t``."""
@@ -251,10 +291,23 @@ class FixedStepJacobi:
             key = id(plan)
             row = rows.get(key)
             if row is None:
-                row = [0.0] * len(cols)
                 reads, filtered = plan
-                for slave, refs, idx in reads:
-                    for i, v in zip(idx, slave.get_reals(refs)):
+                if len(reads) == 1 and not filtered and reads[0][4][0] is not None \
+                        and len(reads[0][2]) == len(cols):
+                    # one slave's columns, in order, read with the step's transfer
+                    row = reads[0][4][0]
+                    reads[0][4][0] = None
+                    rows[key] = row
+                    obs.sample(t, row)
+                    continue
+                row = [0.0] * len(cols)
+                for slave, refs, idx, _, held in reads:
+                    vals = held[0]
+                    if vals is None:
+                        vals = slave.get_reals(refs)
+                    else:
+                        held[0] = None                # read with the step's transfer
+                    for i, v in zip(idx, vals):
                         row[i] = v
                 for i, f in filtered:
                     row[i] = ov[f]
@@ -317,9 +370,17 @@ class FixedStepJacobi:
         for s in self.slaves.values():
             s.step(t, h)
         t1 = self.t0 + (self.k + 1) * h
-        if self._out_filters:
-            self._filter_outputs(t1)
-        self._transfer()
+        if self._moves is not None:
+            for get, refs, runs, ride in self._moves:
+                vals = get(refs)
+                for b, i0, i1, s0, s1 in runs:
+                    b[s0:s1] = vals[i0:i1]
+                if ride is not None:
+                    ride[1][0] = vals[ride[0]:]       # what the observer reads next
+        else:
+            if self._out_filters:
+                self._filter_outputs(t1)
+            self._transfer()
         self.k += 1
         if not self._started:                 # initialised with observe=False, not restored
             self._start_observers()

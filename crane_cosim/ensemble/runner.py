@@ -56,24 +56,22 @@ class Metrics:
         self.slack_steps = 0
         self.samples = 0
         self._buf: list[float] = []
-        self._n = 0                                 # rows in the buffer
-        self._limit = self.BATCH
+        self._limit = self.BATCH * len(self.COLUMNS)   # values in the buffer
 
     def sample(self, t, row):
-        self._buf.extend(row)
-        self._n += 1
-        if self._n >= self._limit:
+        buf = self._buf
+        buf.extend(row)
+        if len(buf) >= self._limit:
             self._reduce()
 
     def _reduce(self) -> None:
-        n = self._n
-        if not n:
+        if not self._buf:
             return
         import numpy as np
 
-        a = np.array(self._buf, dtype=np.float64).reshape(n, len(self.COLUMNS))
+        a = np.array(self._buf, dtype=np.float64).reshape(-1, len(self.COLUMNS))
+        n = len(a)
         self._buf.clear()
-        self._n = 0
         sx, sy, off, ten, dx, dy, dz, tq = a.T
         # np.max/np.min propagate a NaN, as _peak/_low keep the first one seen
         self.swing_x = _peak(self.swing_x, float(np.max(np.abs(sx))))
