@@ -9,7 +9,8 @@ steps, the payload mass varied so every sample is a distinct run):
    FMI calls the coupling needs (preallocated ctypes arrays, one ``fmi2SetReal``, two
    ``fmi2DoStep``, two ``fmi2GetReal`` and the wind's ``fmi2SetReal`` per step; the slew
    profile evaluated in the loop), the same parameters and steps; in a fresh process, the
-   FMUs already unpacked, instantiation not counted; best of 2;
+   FMUs already unpacked, instantiation not counted; best of 2; beside it the same loop
+   through fmpy's ``FMU2Slave.setReal/getReal`` (lists converted at every call);
 2. in one process, samples run by :func:`crane_cosim.ensemble.runner.run_sample`: the
    start-up of a sample (a 1-step sample) on new instances, on kept instances renewed by
    ``fmi2Reset`` and by re-instantiation, and a 150 s sample's wall and CPU time on kept
@@ -60,8 +61,8 @@ _LEAN = textwrap.dedent("""
     plan = plan_run(RunSpec(scenario=scenario, ssp=ssp, stop_time=stop))
     system, h = plan.system, plan.spec.step
     (key, prof), = plan.profiles.items()
-    best = None
-    for rep in range(2):
+    best = {}
+    for mode in ("raw", "raw", "api", "api"):
         slaves, vrs, types = {}, {}, {}
         for name, comp in system.components.items():
             d = str(unpacked_fmu(comp.fmu))
@@ -105,21 +106,31 @@ _LEAN = textwrap.dedent("""
         wG(wc, wo, nwo, wo_v)
         n = plan.n_steps
         w0, c0 = time.perf_counter(), time.process_time()
-        for k in range(n):
-            t = k * h
-            ci_v[0] = prof(t + h)
-            ci_v[1:] = wo_v[:]
-            cS(cc, ci, nci, ci_v)
-            cD(cc, t, h, 1)
-            wD(wc, t, h, 1)
-            wG(wc, wo, nwo, wo_v)
-            cG(cc, co, nco, co_v)
-            wS(wc, wii, nwi, co_v)
+        if mode == "raw":                 # the C functions, preallocated ctypes arrays
+            for k in range(n):
+                t = k * h
+                ci_v[0] = prof(t + h)
+                ci_v[1:] = wo_v[:]
+                cS(cc, ci, nci, ci_v)
+                cD(cc, t, h, 1)
+                wD(wc, t, h, 1)
+                wG(wc, wo, nwo, wo_v)
+                cG(cc, co, nco, co_v)
+                wS(wc, wii, nwi, co_v)
+        else:                             # fmpy's FMU2Slave methods (lists in and out)
+            wv = wi.getReal(w_out)
+            for k in range(n):
+                t = k * h
+                cr.setReal(c_in, [prof(t + h)] + wv)
+                cr.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                wi.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                wv = wi.getReal(w_out)
+                wi.setReal(w_in, cr.getReal(c_out))
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         for s in slaves.values():
             s.terminate(); s.freeInstance()
-        if best is None or cpu < best["cpu"]:
-            best = {"wall": wall, "cpu": cpu, "steps": n}
+        if mode not in best or cpu < best[mode]["cpu"]:
+            best[mode] = {"wall": wall, "cpu": cpu, "steps": n}
     print(json.dumps(best))
 """)
 
@@ -160,7 +171,7 @@ _INPROC = textwrap.dedent("""
     system, pool = warm(root, "reset")
     cols = [system_name(c, system.components) for c in Metrics.COLUMNS]
     loops = {"bare": [], "metrics": []}
-    for rep in range(2):
+    for rep in range(3):
         for what in ("bare", "metrics"):
             obs = [(Metrics(0.01), cols, 1)] if what == "metrics" else []
             w = build_run(RunSpec(scenario=scenario, ssp=system, stop_time=stop),
@@ -228,10 +239,14 @@ def main() -> None:
     print(f"[{load()}] on {os.cpu_count()} cores; {SCENARIO}, {a.stop:g} s samples "
           f"({round(a.stop / 0.01)} steps of 10 ms); build {a.build}")
 
-    lean = _json_run(_LEAN, ssp, a.stop, SCENARIO)
-    print(f"1. lean two-FMU fmpy loop, {lean['steps']} steps: {lean['wall']:.3f} s wall, "
-          f"{lean['cpu']:.3f} s CPU ({lean['cpu'] / lean['steps'] * 1e6:.1f} us CPU a step)"
-          f"  [{load()}]")
+    leans = _json_run(_LEAN, ssp, a.stop, SCENARIO)
+    lean, api = leans["raw"], leans["api"]
+    print(f"1. lean two-FMU fmpy loop, {lean['steps']} steps (best of 2): the C functions "
+          f"with preallocated arrays {lean['wall']:.3f} s wall, {lean['cpu']:.3f} s CPU "
+          f"({lean['cpu'] / lean['steps'] * 1e6:.1f} us CPU a step); FMU2Slave's "
+          f"setReal/getReal {api['wall']:.3f} s wall, {api['cpu']:.3f} s CPU "
+          f"({api['cpu'] / api['steps'] * 1e6:.1f} us a step). The first is the baseline "
+          f"below  [{load()}]")
 
     inp = _json_run(_INPROC, ssp, a.stop, SCENARIO, min(a.samples, 6) + 1)
     print("2. one process, run_sample:")

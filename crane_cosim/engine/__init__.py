@@ -7,6 +7,7 @@
   protocols, and drive profiles;
 * :mod:`.observers` -- CSV streaming, memory, progress;
 * :mod:`.execution` -- :class:`Execution`, the object that owns a running system;
+* :mod:`.instances` -- FMU instances kept across runs in one process (an ensemble worker's);
 * :mod:`.checkpoint` -- an execution's whole state in one file;
 * :mod:`.ssv` -- SSP parameter-values files, read and written;
 * :mod:`.files` -- the file utilities of every layer: atomic writes, zip rewriting, TOML
