@@ -167,22 +167,31 @@ _INPROC = textwrap.dedent("""
         wall.append(time.perf_counter() - w0); cpu.append(time.process_time() - c0)
     out["sample"] = {"wall": statistics.median(wall[1:]), "cpu": statistics.median(cpu[1:]),
                      "n": len(cpu) - 1}
-    # the master loop of one sample with and without the metrics observer (alternated)
+    # the master loop of one sample with and without the metrics observer: the two runs
+    # side by side, alternating in chunks of 250 steps (the load of a shared machine
+    # shifts from second to second); per configuration the fastest chunk, and the median
+    # of the paired differences
     system, pool = warm(root, "reset")
     cols = [system_name(c, system.components) for c in Metrics.COLUMNS]
+    runs = {}
+    for what in ("bare", "metrics"):
+        obs = [(Metrics(0.01), cols, 1)] if what == "metrics" else []
+        w = build_run(RunSpec(scenario=scenario, ssp=system, stop_time=stop),
+                      Recording(out_dir=None, memory=False, progress=False),
+                      Attachments(observers=obs, instances=pool))
+        w.execution.initialize()
+        runs[what] = w
     loops = {"bare": [], "metrics": []}
-    for rep in range(3):
-        for what in ("bare", "metrics"):
-            obs = [(Metrics(0.01), cols, 1)] if what == "metrics" else []
-            w = build_run(RunSpec(scenario=scenario, ssp=system, stop_time=stop),
-                          Recording(out_dir=None, memory=False, progress=False),
-                          Attachments(observers=obs, instances=pool))
-            ex = w.execution
-            ex.initialize()
+    chunk = 250
+    for j in range(1, runs["bare"].plan.n_steps // chunk + 1):
+        for what, w in runs.items():
             c0 = time.process_time()
-            ex.simulate_until(w.plan.end_time)
-            loops[what].append((time.process_time() - c0) / w.plan.n_steps)
-            ex.close()
+            w.execution.simulate_until(j * chunk * 0.01)
+            loops[what].append((time.process_time() - c0) / chunk)
+    for w in runs.values():
+        w.execution.close()
+    diffs = sorted(m - b for b, m in zip(loops["bare"], loops["metrics"]))
+    out["loop_diff"] = diffs[len(diffs) // 2]
     out["loop"] = {k: min(v) for k, v in loops.items()}
     print(json.dumps(out))
 """)
@@ -262,10 +271,11 @@ def main() -> None:
           f"(target <= 1.15: {ok(s['cpu'] / lean['cpu'] <= 1.15)}); wall "
           f"{s['wall'] / lean['wall']:.2f}x its wall  [{load()}]")
     lp = inp["loop"]
-    extra = lp["metrics"] - lp["bare"]
-    print(f"3. master loop a step: {lp['bare'] * 1e6:.1f} us CPU bare, "
-          f"{lp['metrics'] * 1e6:.1f} us with the metrics observer: it costs "
-          f"{extra * 1e6:+.1f} us = {100 * extra / lp['bare']:+.1f} % of a step")
+    extra = inp["loop_diff"]
+    print(f"3. master loop a step (fastest of 60 chunks of 250 steps): "
+          f"{lp['bare'] * 1e6:.1f} us CPU bare, {lp['metrics'] * 1e6:.1f} us with the "
+          f"metrics observer; median paired difference {extra * 1e6:+.1f} us = "
+          f"{100 * extra / lp['bare']:+.1f} % of a step (target: a few %)")
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

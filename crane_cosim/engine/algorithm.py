@@ -86,6 +86,7 @@ class FixedStepJacobi:
         self.observers: list[tuple[Observer, int, list[tuple[str, str]]]] = []
         self._obs: list = []
         self._moves = None
+        self._fast = None
         self._planned = False
         self.k = 0
 
@@ -203,12 +204,21 @@ class FixedStepJacobi:
 
     def _plan_moves(self):
         """The stepping path's data movement (no change detection there: the values are
-        those :meth:`_transfer` moves): per source one read, its values going to runs of
-        consecutive slots of one target by slice assignment; the columns of an observer
+        those :meth:`_transfer` moves; without input filters the manipulators' writes, the
+        pushes and the steps of :meth:`step` come from lists made here): per source one
+        read, its values going to runs of consecutive slots of one target by slice
+        assignment; the columns of an observer
         that samples every step, from the same slave, ride on that read (one FMI call
         instead of two; the observer then takes them instead of reading). With output
         filters: None (the general path)."""
         self._moves = None
+        self._fast = None
+        if not self._in_filters:
+            self._fast = ([(m.values, [(self._in_buf[s], slot) for s, slot in slots])
+                           for m, slots in self._man_slots],
+                          [(self.slaves[n].set_reals, refs, self._in_buf[n])
+                           for n, refs in self._in_refs.items()],
+                          [s.step for s in self.slaves.values()])
         if self._out_filters:
             return
         every_step = {}                          # slave -> the first every-step read group
@@ -363,12 +373,23 @@ class FixedStepJacobi:
     # -- stepping -----------------------------------------------------------------------
     def step(self) -> float:
         """One communication step; returns the new time."""
-        t = self.t0 + self.k * self.h
-        self._apply_manipulators(t)
-        self._push_inputs(t)
         h = self.h
-        for s in self.slaves.values():
-            s.step(t, h)
+        t = self.t0 + self.k * h
+        fast = self._fast
+        if fast is not None:                  # no input filter: the same writes, unrolled
+            sources, pushes, steppers = fast
+            for values, slots in sources:
+                for v, (b, slot) in zip(values(t, h), slots):
+                    b[slot] = v
+            for set_reals, refs, b in pushes:
+                set_reals(refs, b)
+            for step in steppers:
+                step(t, h)
+        else:
+            self._apply_manipulators(t)
+            self._push_inputs(t)
+            for s in self.slaves.values():
+                s.step(t, h)
         t1 = self.t0 + (self.k + 1) * h
         if self._moves is not None:
             for get, refs, runs, ride in self._moves:
