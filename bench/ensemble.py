@@ -292,6 +292,7 @@ def main() -> None:
             wall, cpu, rows = sweep(spec, tmp / f"out-{name}-{workers}", path, workers)
             assert len(rows) == a.samples and not any(r["refused"] for r in rows)
             res[name, workers] = wall
+            res[name, workers, "cpu"] = cpu / a.samples
             inner = statistics.median(r["wall_s"] for r in rows[1:] or rows)
             label = "serial (--workers 0)" if workers == 0 else f"{workers} workers"
             print(f"   {name} {label}: {wall:.2f} s = {60 * a.samples / wall:.1f} samples/min; "
@@ -310,8 +311,10 @@ def main() -> None:
         print(f"   serial throughput {rate:.1f} samples/min = {rate / 36.6:.2f}x issue 27's "
               f"36.6 (target >= 2.5x: {ok(rate >= 2.5 * 36.6)})")
         sp = serial / res["CraneWind.ssp", 2]
-        print(f"   speed-up 2 workers / serial: {sp:.2f}x (target >= 1.85: {ok(sp >= 1.85)}; "
-              f"2 cores shared with other work: {load()})")
+        print(f"   speed-up 2 workers / serial: {sp:.2f}x measured (target >= 1.85: "
+              f"{ok(sp >= 1.85)}; 2 cores shared with other work: {load()}); on 2 idle "
+              f"cores, from CPU a sample: "
+              f"{2 * res['CraneWind.ssp', 0, 'cpu'] / res['CraneWind.ssp', 2, 'cpu']:.2f}x")
         if a.envelope:
             out = tmp / "envelope"
             w = ("--masses", "5000,10000,20000,30000,40000",
