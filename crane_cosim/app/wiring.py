@@ -46,11 +46,12 @@ from ..engine.observers import (
     PeakRecorder,
     Progress,
 )
-from ..engine.ranges import check_ranges
+from ..engine.ranges import check_ranges, check_value
 from ..engine.slaves import SlaveError
 from ..engine.system import System, load_system
+from ..engine.units import UnitError, parse
 from .names import Relabel, system_name
-from .profiles import parse_profile
+from .profiles import is_constant, parse_profile
 from .scenarios import Scenario, get_scenario
 
 __all__ = ["RunSpec", "Recording", "Attachments", "RunPlan", "Wiring", "RunResult",
@@ -101,7 +102,9 @@ class RunSpec:
     :class:`~crane_cosim.engine.system.System` is taken over); ``parameter_set``: default the
     scenario's; ``stop_time``: s from the start time (default the scenario's, else the SSP's
     default experiment); ``step``, ``output_interval``: s; ``overrides``:
-    ``{"component.variable": value}`` on top of the parameter set; ``drives``:
+    ``{"component.variable": value}`` on top of the parameter set (a value may be a text
+    with a unit, ``"75deg"``: converted to the variable's unit by
+    :func:`~crane_cosim.engine.ranges.check_ranges`); ``drives``:
     ``{"component.input": profile}`` (a callable of t or a profile word; a bare input name
     means the scenario's driven component) replacing the scenario's; ``seed``: the wind's
     seed (``wind.seed``). ``on_grid``: the stop time must be a whole number of steps (False:
@@ -234,8 +237,9 @@ def plan_run(spec: RunSpec) -> RunPlan:
         # CraneWindOne.ssp takes "crane.x" as its component's variable "crane.x")
         over = {system_name(k, system.components): v for k, v in over.items()}
         # the parameters the run starts from: the one place where values are checked, by
-        # name and against the FMUs' declared min/max, before any FMU is instantiated
-        check_ranges(system, pset, over)
+        # name and against the FMUs' declared min/max, before any FMU is instantiated; a
+        # value with a unit ("75deg") is converted to its variable's unit here
+        over = check_ranges(system, pset, over)
         parameters = system.resolve_parameters(pset, None, over)
         profiles = _profiles(system, sc, spec.drives)
     except BaseException:
@@ -251,6 +255,7 @@ def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:
     driven = sc.driven if sc else None
     known = system.variables()
     profiles = {}
+    units = []                                  # the system's Units, made once if needed
     for key, prof in {**(sc.drives if sc else {}), **(drives or {})}.items():
         full = system_name(key, system.components)
         if "." in key and key.split(".")[0] in system.components:
@@ -261,11 +266,23 @@ def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:
             raise ValueError(f"drive {key!r}: name the component ('component.input')")
         else:
             comp, var = split_name(system_name(f"{driven}.{key}", system.components))
-        profiles[(comp, var)] = parse_profile(prof) if isinstance(prof, str) else prof
-    for comp, var in profiles:
         v = known.get(f"{comp}.{var}")
         if v is None or v.causality != "input":
             raise KeyError(f"drive {comp}.{var} is not an input of {comp}")
+        if isinstance(prof, str):
+            def convert(text, name=f"{comp}.{var}"):
+                if not units:
+                    units.append(system.units())
+                return units[0].convert(name, text)
+            try:
+                word = prof.strip()
+                prof = parse_profile(word, convert)
+            except UnitError as e:
+                raise UnitError(f"drive {comp}.{var} {word}: {e}", e.name) from None
+            if is_constant(word):             # a constant outside the input's range: now
+                g = parse(word)
+                check_value(system, f"{comp}.{var}", prof(0.0), g, "drive ")
+        profiles[(comp, var)] = prof
     return profiles
 
 
