@@ -7,6 +7,7 @@
   protocols, and drive profiles;
 * :mod:`.observers` -- CSV streaming, memory, progress;
 * :mod:`.execution` -- :class:`Execution`, the object that owns a running system;
+* :mod:`.instances` -- FMU instances kept across runs in one process (an ensemble worker's);
 * :mod:`.checkpoint` -- an execution's whole state in one file;
 * :mod:`.units` -- values with units (``75deg``, ``50t``) converted to a variable's unit by
   its FMU's unit definitions;

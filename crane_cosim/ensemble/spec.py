@@ -247,6 +247,7 @@ def validate_spec(spec: Spec, system) -> None:
     to the parameters' types (an integer literal for a Real becomes a float): every key a
     parameter of a component, Real for [lhs], Integer for the seed; the scenario or
     parameter set known; the stop time a whole number of steps."""
+    from ..app.names import system_name
     from ..app.run import check_grid
     from ..app.scenarios import SCENARIOS
 
@@ -274,15 +275,18 @@ def validate_spec(spec: Spec, system) -> None:
         raise err("stop", str(e)) from None
     spec.stop = stop
     types = parameter_types(system)
+    comps = list(system.components)
     units = []
 
     def coerce(table, key, value):
         label = f'[{table}] "{key}"' if table else key
-        typ = parameter_type(types, key, label, err)
+        # the spec's names in this system (a one-component CraneWindOne.ssp: app/names.py)
+        name = system_name(key, comps)
+        typ = parameter_type(types, name, label, err)
         if isinstance(value, str) and typ in ("Real", "Integer"):
             units[:] = units or [system.units()]
             try:
-                value = units[0].convert(key, value)
+                value = units[0].convert(name, value)
             except UnitError as e:
                 raise err(label, f"{value!r}: {e}") from None
         if typ == "Real" and _num(value):
@@ -303,7 +307,8 @@ def validate_spec(spec: Spec, system) -> None:
     if spec.lhs:
         for k, b in list(spec.lhs.bounds.items()):
             coerce("lhs", k, 0.0)
-            if types[k.partition(".")[0]][k.partition(".")[2]] != "Real":
+            comp, _, var = system_name(k, comps).partition(".")
+            if types[comp][var] != "Real":
                 raise err(f'[lhs] "{k}"', "a Latin hypercube varies Real parameters only")
             b = tuple(coerce("lhs", k, x) for x in b)
             _ordered(err, k, b)
@@ -314,13 +319,14 @@ def validate_spec(spec: Spec, system) -> None:
         for s in spec.seeds:
             coerce("seeds", SEED_KEY, s)
     for key, word in list(spec.drives.items()):
-        comp, _, var = key.partition(".")
+        comp, _, var = system_name(key, comps).partition(".")
         if comp not in system.components:
             raise err(f"[drives] {key}", f"the SSP has no component {comp!r}")
         if _text(word):                      # a constant with a unit: in the input's unit
             units[:] = units or [system.units()]
             try:
-                spec.drives[key] = repr(float(units[0].convert(key, word)))
+                spec.drives[key] = repr(float(units[0].convert(system_name(key, comps),
+                                                               word)))
             except (UnitError, KeyError) as e:
                 raise err(f"[drives] {key}", f"{word!r}: {e}") from None
 
