@@ -2,10 +2,11 @@
 
 Layers, bottom up (``docs/contributing.md`` and CONTRIBUTING.md say the same):
 
-    engine  ->  build  ->  app  ->  faults  ->  ensemble, hil  ->  calibrate  ->  cli
+    engine  ->  build  ->  app  ->  faults  ->  ensemble, hil  ->  calibrate, dashboard  ->  cli
 
 A module may import its own package and any lower layer, never a higher one or a package of
-its own layer (``ensemble`` and ``hil`` know nothing of each other). Every import counts:
+its own layer (``ensemble`` and ``hil`` know nothing of each other, nor do ``calibrate`` and
+``dashboard``). Every import counts:
 module level, inside functions, ``TYPE_CHECKING`` blocks. The FMU side (``crane_fmu``,
 ``wind_fmu``, ``crane_cosim_fmi``) sits below everything and is imported by no module of the
 master but the build (``test_layers.py`` checks that in a real process); ``crane_drives``, the
@@ -21,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = {"engine": 0, "build": 1, "app": 2, "faults": 3, "ensemble": 4, "hil": 4,
-          "calibrate": 5, "cli": 6}
+          "calibrate": 5, "dashboard": 5, "cli": 6}
 PACKAGE = "crane_cosim"
 #: packages the FMUs bundle: a master that imported one would make the FMUs it loads later run
 #: its copy. ``crane_drives`` (the drive profiles) is shared by design; ``build`` reads the

@@ -1,6 +1,6 @@
 """The ``crane-cosim`` command: one sub-command per job, one module per command group
 (:mod:`.run`, :mod:`.build`, :mod:`.ssp`, :mod:`.hil`, :mod:`.ensemble`,
-:mod:`.calibrate`).
+:mod:`.calibrate`, :mod:`.view`).
 
 Conventions of every command: errors are one line on stderr with exit status 2 (a
 component's refusal during a run: 1; Ctrl-C: 130; SIGTERM: 143); a mistyped sub-command,
@@ -18,13 +18,13 @@ import xml.etree.ElementTree as ET
 import zipfile
 
 from ..engine.hints import suggest
-from . import build, calibrate, ensemble, hil, run, ssp
+from . import build, calibrate, ensemble, hil, run, ssp, view
 from ._common import UsageError
 
 __all__ = ["main", "entry", "parser", "UsageError"]
 
 #: the command groups, in the order ``--help`` lists their commands
-GROUPS = (run, build, ssp, hil, ensemble, calibrate)
+GROUPS = (run, view, build, ssp, hil, ensemble, calibrate)
 
 DESCRIPTION = """\
 Rigid-flexible boom-hoisting dynamics of a lattice-boom crawler crane and a turbulent

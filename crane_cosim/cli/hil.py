@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 
 from ._common import Interrupts, UsageError, names
+from .view import add_dashboard_options
 
 
 def _cmd_hil(a) -> int:
@@ -35,6 +36,14 @@ def _cmd_hil(a) -> int:
         # with a users file the OPC UA endpoint is secure; --insecure then concerns UDP only
         opts.opcua = OpcuaConfig(a.opcua, a.opcua_rate, a.opcua_users, a.opcua_cert,
                                  a.insecure and not a.opcua_users)
+    if a.dashboard_users and not a.dashboard:
+        raise UsageError("--dashboard-users needs --dashboard HOST:PORT")
+    if a.dashboard and not a.describe:
+        from ..dashboard import BenchDashboard, DashboardConfig
+
+        # with a users file the dashboard is secure; --insecure then concerns the rest
+        opts.dashboard = BenchDashboard(DashboardConfig(a.dashboard, a.dashboard_users,
+                                                        a.insecure and not a.dashboard_users))
     if not a.describe:
         from ..engine.files import writable_file, writable_folder
 
@@ -118,6 +127,7 @@ def add_parsers(sub) -> None:
                         "--peer) and, without --opcua-users, OPC UA (anonymous)")
     h.add_argument("--faults", metavar="FILE",
                    help="fault schedule (TOML [[fault]] entries; drop acts on the datagrams)")
+    add_dashboard_options(h)
     h.add_argument("--checkpoint", metavar="FILE",
                    help="write a checkpoint to FILE on Ctrl-C/SIGTERM and at the end")
     h.add_argument("--resume", metavar="FILE", help="continue from the checkpoint FILE (same "
@@ -142,3 +152,4 @@ def add_parsers(sub) -> None:
                    help="end after this long [s] without a state datagram")
     c.add_argument("--stats-json", metavar="FILE", help="write the latency as JSON")
     c.set_defaults(func=_cmd_controller)
+

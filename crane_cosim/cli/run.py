@@ -14,6 +14,7 @@ from ._common import (
     holds_scenario,
     parse_value,
 )
+from .view import add_dashboard_options, dashboard_config, live_run_dashboard
 
 
 def _cmd_run(a) -> int:
@@ -48,14 +49,28 @@ def _cmd_run(a) -> int:
     if scenario is None and drives:
         drives = {f"crane.{k}": v for k, v in drives.items()}
     manipulators, extra, checkpoint, resume = faults_and_checkpoints(a)
+    live, observers = None, []
+    cfg = dashboard_config(a)                     # decided before anything binds
+    if cfg is not None:
+        live, feed = live_run_dashboard(cfg, a.ssp, scenario, a.step, a.output_interval,
+                                        a.stop)
+        observers.append(feed)
     with Interrupts() as intr:
-        res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
-                  step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
-                  record=record, keep=COLUMNS, overrides=overrides, drives=drives,
-                  seed=a.seed, plots=not a.no_plots,
-                  progress=None if not a.no_progress else False, hooks=[intr.hook],
-                  manipulators=manipulators, extra_columns=extra, checkpoint=checkpoint,
-                  resume=resume, peaks=PEAKS if scenario is not None else ())
+        if live is not None:
+            live.start()
+            print(f"crane-cosim: dashboard on {live.url}", file=sys.stderr, flush=True)
+        try:
+            res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
+                      step=a.step, output_interval=a.output_interval, out_dir=out,
+                      name=a.name, record=record, keep=COLUMNS, overrides=overrides,
+                      drives=drives, seed=a.seed, plots=not a.no_plots,
+                      progress=None if not a.no_progress else False, hooks=[intr.hook],
+                      manipulators=manipulators, extra_columns=extra,
+                      checkpoint=checkpoint, resume=resume,
+                      peaks=PEAKS if scenario is not None else (), observers=observers)
+        finally:
+            if live is not None:
+                live.stop()
     if resume is not None and resume.note:
         print(f"crane-cosim: resume: {resume.note}", file=sys.stderr)
     end = res.end_time if res.end_time is not None else res.reached
@@ -270,6 +285,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--resume", metavar="FILE",
                    help="continue from the checkpoint FILE (same scenario and options) to "
                         "--stop")
+    add_dashboard_options(r, insecure=True)
     r.set_defaults(func=_cmd_run)
     li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
     li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"],

@@ -81,6 +81,7 @@ class BenchOptions:
     faults: str | None = None              # fault schedule (TOML)
     checkpoint: str | None = None          # write a checkpoint here on Ctrl-C/SIGTERM/end
     resume: object = None                  # a crane_cosim.app.checkpoint.Resume
+    dashboard: object = None               # a crane_cosim.dashboard.BenchDashboard
 
 
 def signal_table(system) -> tuple[dict, set]:
@@ -230,6 +231,7 @@ class _Bench:
     status: dict
     faults: dict | None = None
     server: object = None
+    dashboard: object = None         # the browser dashboard (opts.dashboard, attached)
     wiring: object = None
     stop: object = None              # stop(): True when the run should end
     out: object = None
@@ -250,6 +252,8 @@ def run_bench(opts: BenchOptions, stop=None, out=None, err=None) -> int:
 
         require_asyncua()
         check_security(opts.opcua)
+    if opts.dashboard is not None:            # the browser dashboard likewise
+        opts.dashboard.check()
     schedule = None
     if opts.faults:
         from ..faults import load_schedule
@@ -327,6 +331,10 @@ def _wire(opts, system, schedule, sock, dest, out) -> _Bench:
             # a write out of range: BadOutOfRange, as a datagram's drop
             b.server.ranges = dict(zip(opts.commands, source.ranges))
             observers.append((b.server.publisher, b.server.publisher.columns, 1))
+        if opts.dashboard is not None:        # its observer: every frame, like OPC UA's
+            b.dashboard = opts.dashboard
+            observers.append(b.dashboard.attach(system, pacer, sender, bench_value,
+                                                opts.target, opts.frame, opts.factor, out))
         b.wiring = wire(plan, Recording(out_dir=opts.out, name=f"hil-{opts.target}",
                                         record=cols, keep=None, memory=False,
                                         extra_columns=extra, progress=False),
@@ -393,7 +401,7 @@ def _dropper(entries, h):
 
 def _serve(b: _Bench) -> int:
     """Start the OPC UA server (if any), run the loop, stop the server."""
-    server = b.server
+    server, dash = b.server, b.dashboard
     if server is not None:
         server.start()
         b.source.feed = server.take_commands
@@ -403,9 +411,13 @@ def _serve(b: _Bench) -> int:
     if server is not None:
         sys.setswitchinterval(min(switch, 2e-4))
     try:
+        if dash is not None:
+            dash.start()
         return _loop(b)
     finally:
         sys.setswitchinterval(switch)
+        if dash is not None:
+            dash.stop()
         if server is not None:
             server.stop()
 
@@ -479,6 +491,8 @@ def _loop(b: _Bench) -> int:
                "no security, anonymous" + (" (--insecure)" if opts.opcua.insecure else ""))
         print(f"hil: OPC UA on {opts.opcua.url} (namespace {server.ns} = urn:crane-cosim; "
               f"{sec})", file=out, flush=True)
+    if b.dashboard is not None:
+        print(f"hil: dashboard on {b.dashboard.url}", file=out, flush=True)
     if faults:
         print(f"hil: faults {', '.join(faults['schedule'].names())} from {opts.faults}",
               file=out, flush=True)
@@ -521,6 +535,8 @@ def _loop(b: _Bench) -> int:
         sender.send()                        # the last state datagram says: stopped
         if server is not None:
             server.publisher.refresh()       # and so does bench.status on OPC UA
+        if b.dashboard is not None:
+            b.dashboard.repeat()             # and the dashboard
         message = (f"STOPPED at t = {e.time:.6g} s by {e.component}: {e.status}: "
                    f"{e.message}")
         rc = 1
