@@ -36,6 +36,9 @@ DEG = 180.0 / math.pi
 SHOWN = {"crane.payload.swing.x": DEG, "crane.payload.swing.y": DEG,
          "crane.rope.tension": 1e-3, "crane.boom.head.deflection.z": 1e3,
          "crane.slew.rate": DEG, "bench.watchdog": 1.0, "bench.status": 1.0}
+#: the page's updates per second in the test: a headless Chromium on a loaded 2-core machine
+#: re-renders ten panels far less often than the default 10 Hz asks for
+RATE = "0.25"
 READ = ("const s = Bokeh.documents.length && Bokeh.documents[0].get_model_by_name('live');"
         "if (!s) return null; const out = {};"
         "for (const k of arguments[0]) out[k] = Array.from(s.data[k] || []);"
@@ -174,7 +177,7 @@ def _server_children():
     for p in Path("/proc").iterdir():
         if p.name.isdigit():
             try:
-                if b"crane_cosim.dashboard.process" in (p / "cmdline").read_bytes():
+                if b"-m\0crane_cosim.dashboard\0" in (p / "cmdline").read_bytes():
                     out.add(int(p.name))
             except OSError:
                 pass
@@ -187,7 +190,7 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
     p = subprocess.Popen([*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out",
                           str(tmp_path), "--duration", "300", "--max-overruns", "0",
                           "--states", ",".join(STATES), "--quiet", "--no-plots",
-                          "--dashboard", "127.0.0.1:0"],
+                          "--dashboard", "127.0.0.1:0", "--dashboard-rate", RATE],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))

@@ -42,8 +42,9 @@ def _cmd_hil(a) -> int:
         from ..dashboard import BenchDashboard, DashboardConfig
 
         # with a users file the dashboard is secure; --insecure then concerns the rest
-        opts.dashboard = BenchDashboard(DashboardConfig(a.dashboard, a.dashboard_users,
-                                                        a.insecure and not a.dashboard_users))
+        opts.dashboard = BenchDashboard(DashboardConfig(
+            a.dashboard, a.dashboard_users, a.insecure and not a.dashboard_users,
+            a.dashboard_rate))
     if not a.describe:
         from ..engine.files import writable_file, writable_folder
 

@@ -23,6 +23,8 @@ def add_dashboard_options(p, default=None, insecure=False) -> None:
                    help="users file (name:scrypt$..., the format of --opcua-users) for a "
                         "dashboard off loopback: HTTPS with a self-signed certificate and a "
                         "log-in")
+    p.add_argument("--dashboard-rate", type=float, default=10.0, metavar="HZ",
+                   help="updates of a live page per second (lower it for a slow display)")
     if insecure:
         p.add_argument("--insecure", action="store_true",
                        help="serve the dashboard off loopback without security")
@@ -38,7 +40,8 @@ def dashboard_config(a):
     from ..dashboard import DashboardConfig, check_security, require_bokeh
 
     cfg = DashboardConfig(a.dashboard, a.dashboard_users,
-                          getattr(a, "insecure", False) and not a.dashboard_users)
+                          getattr(a, "insecure", False) and not a.dashboard_users,
+                          a.dashboard_rate)
     require_bokeh()
     return check_security(cfg)
 
@@ -60,7 +63,7 @@ def live_run_dashboard(cfg, ssp, scenario, step, output_interval, stop):
         every = max(1, round(output_interval / step))
         rows = round(stop / (every * step)) + 1 if stop else 20000
         ring, spec, obs = run_feed(system, step, every, rows, "crane-cosim run",
-                                   scenario or system.name)
+                                   scenario or system.name, rate=cfg.rate)
     finally:
         system.close()
     if cfg.secure:

@@ -38,7 +38,8 @@ __all__ = ["Ring", "FeedObserver", "PANELS", "LOCAL", "PageSpec", "build_documen
            "run_feed", "view_document", "BenchDashboard", "LiveDashboard"]
 
 
-def run_feed(system, step: float, every: int, rows: int, title: str, subtitle: str = ""):
+def run_feed(system, step: float, every: int, rows: int, title: str, subtitle: str = "",
+             rate: float = 10.0):
     """``(ring, spec, (observer, columns, every))`` for a run of ``system`` (no pacer: no
     timing panel, no watchdog): the page's FMU signals sampled every ``every`` steps of
     ``step`` s, ``rows`` kept (the whole run, up to 20000 rows)."""
@@ -53,7 +54,7 @@ def run_feed(system, step: float, every: int, rows: int, title: str, subtitle: s
     sampled = [system_name(n, system.components) for n in fmu]
     spec = PageSpec(title=title, units=units, frame=None,
                     window=None if rows <= rollover else rollover * every * step,
-                    rollover=rollover, subtitle=subtitle)
+                    rollover=rollover, subtitle=subtitle, period=1.0 / rate)
     return ring, spec, (FeedObserver(ring, fmu, sampled, local), sampled, every)
 
 

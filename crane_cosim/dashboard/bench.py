@@ -71,7 +71,7 @@ class BenchDashboard:
         sampled = [system_name(n, system.components) for n in fmu]
         self.feed = FeedObserver(ring, fmu, sampled, local)
         spec = PageSpec(title="crane-cosim hil", units=units, frame=frame / factor,
-                        window=WINDOW, rollover=rollover,
+                        window=WINDOW, rollover=rollover, period=1.0 / self.cfg.rate,
                         subtitle=f"{target}, frame {frame * 1e3:g} ms, factor {factor:g}")
         if self.cfg.secure and self.cfg.tls is None:
             secure_setup(self.cfg, out)

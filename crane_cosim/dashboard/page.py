@@ -95,8 +95,10 @@ class PageSpec:
     """What a page shows: ``title`` (the header), ``units`` (:func:`display_units` plus the
     local columns present; a column absent from it is not plotted), ``frame`` (s: the
     deadline line of the timing panel; None: no timing), ``window`` (s of simulation time
-    the live plots follow; None: everything), ``rollover`` (rows kept), ``period`` (s
-    between updates of a live page)."""
+    the live plots follow; None: everything), ``rollover`` (rows of the ring a window
+    holds), ``period`` (s between updates of a live page), ``points`` (at most this many
+    points a line per window: a live page shows every ``stride``-th row, the frame
+    timing's largest value of the rows it stands for)."""
 
     title: str
     units: dict
@@ -104,6 +106,7 @@ class PageSpec:
     window: float | None = 30.0
     rollover: int = 6000
     period: float = 0.1
+    points: int = 1000
     subtitle: str = ""
     columns: list = field(default_factory=list)      # the source's columns (set by build)
 
@@ -128,7 +131,6 @@ def build_document(doc, spec: PageSpec, ring=None, data: dict | None = None):
     from bokeh.layouts import column, gridplot
     from bokeh.models import (
         ColumnDataSource,
-        DataRange1d,
         Div,
         HoverTool,
         Label,
@@ -140,11 +142,11 @@ def build_document(doc, spec: PageSpec, ring=None, data: dict | None = None):
     cols = _source_columns(spec)
     spec.columns = cols
     src = ColumnDataSource({c: np.zeros(0) for c in cols}, name="live")
-    if spec.window is not None and ring is not None:
-        x_range = DataRange1d(follow="end", follow_interval=spec.window, range_padding=0,
-                              only_visible=True)
-    else:
-        x_range = DataRange1d(range_padding=0.01)
+    # one explicit time range for every panel, moved by the server: a DataRange1d shared by
+    # ten plots re-ranges (and re-renders) them all for every one of them on every update
+    x_range = Range1d(0.0, spec.window or 1.0, name="time-range")
+    if data is not None and len(data["time"]):
+        x_range.start, x_range.end = float(data["time"][0]), float(data["time"][-1])
     figs = []
     for title, lines in PANELS:
         present = [(c, lab, sty) for c, lab, sty in lines if c in spec.units]
@@ -159,7 +161,10 @@ def build_document(doc, spec: PageSpec, ring=None, data: dict | None = None):
             kw = {"y_axis_type": "log", "y_range": Range1d(1.0, 4.0 * top)}
         elif lines[0][2] == "step":
             kw = {"y_range": Range1d(-0.1, 1.1)}
-        p = figure(title=title, height=210, sizing_mode="stretch_width", x_range=x_range,
+        # fixed sizes and borders: nothing in an update changes the page's layout (a
+        # re-layout of ten plots ten times a second is more than a browser keeps up with)
+        p = figure(title=title, width=620, height=210, x_range=x_range, min_border_left=70,
+                   min_border_right=20,
                    x_axis_label="simulation time [s]", y_axis_label=label,
                    tools="xpan,xwheel_zoom,box_zoom,reset,save", toolbar_location="right",
                    **kw)
@@ -188,10 +193,10 @@ def build_document(doc, spec: PageSpec, ring=None, data: dict | None = None):
         p.legend.background_fill_alpha = 0.6
         p.legend.click_policy = "hide"
         figs.append(p)
-    header = Div(text=_header(spec, None), sizing_mode="stretch_width", name="status")
-    grid = gridplot(figs, ncols=2, sizing_mode="stretch_width", merge_tools=True,
-                    toolbar_location="right")
-    doc.add_root(column(header, grid, sizing_mode="stretch_width"))
+    # a fixed height: a new status text re-lays out nothing
+    header = Div(text=_header(spec, None), width=1240, height=64, name="status")
+    grid = gridplot(figs, ncols=2, merge_tools=True, toolbar_location="right")
+    doc.add_root(column(header, grid))
     doc.title = spec.title
     if data is not None:
         n = len(data["time"])
@@ -200,30 +205,82 @@ def build_document(doc, spec: PageSpec, ring=None, data: dict | None = None):
                     for c in cols}
         header.text = _header(spec, {c: float(src.data[c][-1]) for c in cols} if n else None)
     if ring is not None:
-        _live(doc, spec, ring, src, header, cols)
+        _live(doc, spec, ring, src, header, cols, x_range)
     return doc
 
 
-def _live(doc, spec, ring, src, header, cols):
+def stride_of(spec: PageSpec) -> int:
+    """Rows of the ring per point shown (:attr:`PageSpec.points` per window at most)."""
+    return max(1, -(-spec.rollover // spec.points))
+
+
+class Decimator:
+    """Every ``stride``-th row (the last of each group of ``stride`` consecutive row
+    numbers), with the columns ``peak`` as the largest value of the group (NaN ignored),
+    across batches."""
+
+    def __init__(self, stride: int, peak: list[int]):
+        self.stride, self.peak = stride, peak
+        self.carry = {j: -math.inf for j in peak}
+
+    def __call__(self, first: int, rows: np.ndarray) -> np.ndarray:
+        if self.stride == 1:
+            return rows
+        numbers = first + np.arange(len(rows))
+        ends = np.flatnonzero(numbers % self.stride == self.stride - 1)
+        out = rows[ends]
+        for j in self.peak:
+            v = rows[:, j]
+            if not len(ends):
+                self.carry[j] = float(np.fmax(self.carry[j], np.nanmax(v, initial=-np.inf)))
+                continue
+            starts = np.concatenate(([0], ends[:-1] + 1))
+            m = np.fmax.reduceat(v[:ends[-1] + 1], starts)
+            m[0] = np.fmax(m[0], self.carry[j])
+            out[:, j] = m
+            rest = v[ends[-1] + 1:]
+            self.carry[j] = float(np.nanmax(rest, initial=-np.inf)) if len(rest) else -math.inf
+        return out
+
+
+def _live(doc, spec, ring, src, header, cols, x_range):
     """The periodic callback: the rows written since the last one, streamed."""
     pos = [ring.names.index(c) for c in cols]
     conv = [spec.units.get(c, ("", 1.0, 0.0))[1:] for c in cols]
-    state = {"cursor": max(0, ring.written() - spec.rollover), "shown": None, "late": []}
+    stride = stride_of(spec)
+    keep = -(-spec.rollover // stride)
+    dec = Decimator(stride, [i for i, c in enumerate(cols) if c in ("frame.lateness",
+                                                                     "frame.busy")])
+    state = {"cursor": max(0, ring.written() - spec.rollover), "shown": None, "late": [],
+             "t0": None}
 
     def update():
         first, rows = ring.read(state["cursor"], limit=spec.rollover)
         if not len(rows):
             return
         state["cursor"] = first + len(rows)
+        rows = dec(first, rows[:, pos])
+        if not len(rows):
+            return
         new = {}
-        for c, j, (factor, offset) in zip(cols, pos, conv):
-            v = rows[:, j]
+        for i, (c, (factor, offset)) in enumerate(zip(cols, conv)):
+            v = rows[:, i]
             new[c] = v * factor + offset if (factor != 1.0 or offset != 0.0) else v.copy()
-        src.stream(new, rollover=spec.rollover)
+        src.stream(new, rollover=keep)
         last = {c: float(new[c][-1]) for c in cols}
         if "frame.lateness" in new:
-            state["late"] = (state["late"] + [float(np.max(new["frame.lateness"]))])[-20:]
+            state["late"] = (state["late"] + [float(np.nanmax(new["frame.lateness"],
+                                                              initial=0.0))])[-20:]
             last["late_max"] = max(state["late"])
+        t_last = last["time"]
+        if state["t0"] is None:
+            state["t0"] = float(new["time"][0])
+        t0 = state["t0"]
+        if spec.window is not None:
+            x_range.update(start=max(t0, t_last - spec.window),
+                           end=max(t_last, t0 + spec.window))
+        else:
+            x_range.update(start=t0, end=max(t_last, t0 + 1e-9))
         text = _header(spec, last)
         if text != state["shown"]:
             header.text = state["shown"] = text
@@ -257,7 +314,8 @@ def _header(spec: PageSpec, last: dict | None) -> str:
             ov = int(last["frame.overruns"])
             parts.append(_badge(f"overruns {ov}", ov == 0))
         if "late_max" in last:
-            parts.append(f"lateness max (last 2 s) {last['late_max']:.0f} us")
+            parts.append(f"start lateness max (last {20 * spec.period:g} s) "
+                         f"{last['late_max']:.0f} us")
         for c, lab in (("crane.payload.swing.y", "swing y"),
                        ("crane.payload.swing.x", "swing x"),
                        ("crane.rope.tension", "hook load")):

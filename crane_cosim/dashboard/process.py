@@ -1,7 +1,7 @@
 """The live dashboard's server process.
 
 A live dashboard (``hil --dashboard``, ``run --dashboard``) serves from a process of its
-own, ``python -m crane_cosim.dashboard.process``: Bokeh's server, its sessions and the
+own, ``python -m crane_cosim.dashboard``: Bokeh's server, its sessions and the
 browser traffic then share no interpreter lock with the frames, which only write rows into
 the shared :class:`~.feed.Ring`. The parent (:class:`LiveDashboard`) sends the child its
 configuration as one JSON line on stdin and reads one line back (``port N`` once the
@@ -49,7 +49,7 @@ class LiveDashboard:
         # the child imports this very package, wherever it is
         root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
-        self.proc = subprocess.Popen([sys.executable, "-m", "crane_cosim.dashboard.process"],
+        self.proc = subprocess.Popen([sys.executable, "-m", "crane_cosim.dashboard"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, env=env, text=True,
                                      start_new_session=True, pass_fds=[self.ring.fd])
@@ -132,9 +132,3 @@ def _child() -> int:
     server.stop()
     return 0
 
-
-if __name__ == "__main__":
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's to handle
-    sys.exit(_child())

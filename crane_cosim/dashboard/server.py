@@ -57,8 +57,10 @@ class DashboardConfig:
     password)``: the check of a log-in; ``tls``: ``(certfile, keyfile)`` PEM paths, made by
     the caller's ``make_tls()`` once security is decided."""
 
-    def __init__(self, address: str, users_file=None, insecure: bool = False):
+    def __init__(self, address: str, users_file=None, insecure: bool = False,
+                 rate: float = 10.0):
         self.text = address
+        self.rate = rate
         self.host, self.port = parse_dashboard_address(address)
         self.users_file = users_file
         self.insecure = bool(insecure)
@@ -72,6 +74,12 @@ def check_security(cfg: DashboardConfig) -> DashboardConfig:
     """ValueError (one line) for a non-loopback address without a users file or
     ``--insecure``; a users file is read (and checked) as OPC UA reads its own. Binds
     nothing."""
+    import math
+
+    if not (isinstance(cfg.rate, (int, float)) and math.isfinite(cfg.rate)
+            and 0 < cfg.rate <= 50):
+        raise ValueError(f"--dashboard-rate {cfg.rate!r} must be a number > 0 and <= 50 "
+                         "(page updates per second)")
     if cfg.users_file and cfg.insecure:
         raise ValueError("--dashboard-users and --insecure exclude each other for the "
                          "dashboard")
