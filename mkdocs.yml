@@ -29,6 +29,7 @@ nav:
   - Faults: faults.md
   - Checkpoint and resume: checkpoint.md
   - HIL bench and OPC UA: hil.md
+  - Browser dashboard: dashboard.md
   - Ensembles: ensembles.md
   - Calibration:
       - calibration.md

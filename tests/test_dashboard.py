@@ -38,7 +38,7 @@ SHOWN = {"crane.payload.swing.x": DEG, "crane.payload.swing.y": DEG,
          "crane.slew.rate": DEG, "bench.watchdog": 1.0, "bench.status": 1.0}
 #: the page's updates per second in the test: a headless Chromium on a loaded 2-core machine
 #: re-renders ten panels far less often than the default 10 Hz asks for
-RATE = "0.25"
+RATE = "1"
 READ = ("const s = Bokeh.documents.length && Bokeh.documents[0].get_model_by_name('live');"
         "if (!s) return null; const out = {};"
         "for (const k of arguments[0]) out[k] = Array.from(s.data[k] || []);"
@@ -155,8 +155,10 @@ def browser():
               "--disable-dev-shm-usage"):
         o.add_argument(a)
     d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=o)
-    d.set_page_load_timeout(180)
-    d.set_script_timeout(180)
+    # a loaded machine starves the browser: one call may wait minutes for its main thread
+    d.command_executor.client_config.timeout = 600
+    d.set_page_load_timeout(300)
+    d.set_script_timeout(300)
     try:
         yield d
     finally:
@@ -224,7 +226,7 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
 
         th = threading.Thread(target=controller, daemon=True)
         th.start()
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + 420
         browser.get(url)
         cols = ["frame", "time", *SHOWN]
         a = _page_data(browser, cols, deadline)
@@ -306,3 +308,62 @@ def test_ci_installs_the_browser():
     """The browser tests skip only without chromium; CI (.ci/run) installs it."""
     text = (Path(__file__).resolve().parent.parent / ".ci" / "run").read_text()
     assert re.search(r"apt-get install -y [^\n]*chromium chromium-driver", text)
+
+
+def test_users_file_serves_https_behind_a_log_in(ssp, tmp_path):
+    """--dashboard-users: HTTPS only, the certificate the one printed, nothing without a
+    log-in, a wrong password refused, the right one let in (HTTP client; no browser)."""
+    pytest.importorskip("bokeh")
+    import hashlib
+    import http.client
+    import ssl
+    import urllib.parse
+
+    users = tmp_path / "users.txt"
+    subprocess.run([sys.executable, "-m", "crane_cosim.hil.opcua", "adduser", str(users),
+                    "alice"], input="s3cret\n", text=True, check=True, capture_output=True)
+    csv = tmp_path / "r.csv"
+    csv.write_text("time,crane.payload.swing.x\n0.0,0.0\n0.1,0.01\n")
+    p = subprocess.Popen([*EXE, "view", str(csv), "--ssp", ssp, "--dashboard", "127.0.0.1:0",
+                          "--dashboard-users", str(users), "--duration", "120"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        fp = re.search(r"fingerprint ([0-9A-F:]+)", p.stdout.readline()).group(1)
+        port = int(re.search(r"https://127\.0\.0\.1:(\d+)/", p.stdout.readline()).group(1))
+        ctx = ssl.create_default_context()
+        ctx.check_hostname, ctx.verify_mode = False, ssl.CERT_NONE   # self-signed: by hand
+
+        def request(method, path, body=None, headers=None):
+            c = http.client.HTTPSConnection("127.0.0.1", port, context=ctx, timeout=120)
+            c.request(method, path, body=body, headers=headers or {})
+            r = c.getresponse()
+            got = (r.status, dict(r.getheaders()), r.read(), c.sock.getpeercert(True))
+            c.close()
+            return got
+
+        status, head, _, der = request("GET", "/")
+        assert hashlib.sha256(der).hexdigest().upper() == fp.replace(":", "")
+        assert status == 302 and head["Location"].startswith("/login")
+        form = {"Content-Type": "application/x-www-form-urlencoded"}
+        status, _, _, _ = request("POST", "/login", urllib.parse.urlencode(
+            {"username": "alice", "password": "wrong", "next": "/"}), form)
+        assert status == 401
+        status, head, _, _ = request("POST", "/login", urllib.parse.urlencode(
+            {"username": "alice", "password": "s3cret", "next": "/"}), form)
+        assert status == 302 and "Secure" in head["Set-Cookie"] and \
+            "HttpOnly" in head["Set-Cookie"]
+        cookie = head["Set-Cookie"].split(";")[0]
+        status, _, body, _ = request("GET", "/", headers={"Cookie": cookie})
+        assert status == 200 and b"bokeh" in body
+        # plain HTTP gets nothing
+        c = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        with pytest.raises((http.client.HTTPException, OSError)):
+            c.request("GET", "/")
+            c.getresponse().read()
+    finally:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
