@@ -70,14 +70,24 @@ def run(ssp, out, frames, dashboard, rate, screenshot=None):
             driver = _browser()
             driver.get(m.group(1))
 
-            def take():                      # near the end of the run
-                time.sleep(max(1.0, seconds - 4.0))
-                if screenshot:
-                    try:
-                        driver.save_screenshot(str(screenshot))
-                        shot["ok"] = True
-                    except Exception as e:  # noqa: BLE001 - reported below
-                        shot["error"] = str(e)
+            def take():                      # once the page shows data, near the end
+                t_end = time.monotonic() + seconds - 3.0
+                if not screenshot:
+                    return
+                try:
+                    while time.monotonic() < t_end:
+                        n = driver.execute_script(
+                            "const d = window.Bokeh && Bokeh.documents[0];"
+                            "const s = d && d.get_model_by_name('live');"
+                            "return s ? s.data['time'].length : 0")
+                        if n:
+                            break
+                        time.sleep(0.5)
+                    time.sleep(max(0.0, t_end - time.monotonic()))
+                    driver.save_screenshot(str(screenshot))
+                    shot["ok"] = True
+                except Exception as e:  # noqa: BLE001 - reported below
+                    shot["error"] = str(e)
             th = threading.Thread(target=take, daemon=True)
             th.start()
         rest, err = p.communicate(timeout=seconds * 4 + 300)

@@ -75,7 +75,7 @@ def test_help_is_plain_text_with_defaults_and_the_profile_syntax():
     assert rc == 0 and "(default: 0.01)" in out and "(default: 0.05)" in out
     assert "PROFILE" in out and "paper1" in out and "FILE.csv[:COLUMN]" in out
     for cmd in ("list", "plot", "build", "cache", "fmu-info", "hil", "controller", "sweep",
-                "envelope", "calibrate"):
+                "envelope", "calibrate", "view"):
         rc, out, _ = cli(cmd, "--help")
         assert rc == 0, cmd
         # every argument has a help text: argparse prints an argument's line alone

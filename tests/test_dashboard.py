@@ -168,27 +168,30 @@ def browser():
 def _page_data(driver, cols, deadline, more_than=0):
     while time.monotonic() < deadline:
         got = driver.execute_script(READ, list(cols))
-        if got and len(got["frame"]) > more_than:
+        if got and len(got["time"]) > more_than:
             return got
         time.sleep(0.3)
     raise AssertionError("the page shows no (new) data in time")
 
 
-def _server_children():
+def _server_children(parent: int) -> set[int]:
+    """The dashboard server processes (``python -m crane_cosim.dashboard``) of ``parent``."""
     out = set()
     for p in Path("/proc").iterdir():
         if p.name.isdigit():
             try:
-                if b"-m\0crane_cosim.dashboard\0" in (p / "cmdline").read_bytes():
-                    out.add(int(p.name))
+                if b"-m\0crane_cosim.dashboard\0" not in (p / "cmdline").read_bytes():
+                    continue
+                status = (p / "status").read_text()
             except OSError:
-                pass
+                continue
+            if re.search(rf"^PPid:\s*{parent}$", status, re.M):
+                out.add(int(p.name))
     return out
 
 
 def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path, browser):
     pytest.importorskip("bokeh")
-    before = _server_children()
     p = subprocess.Popen([*EXE, "hil", "--ssp", ssp, "--listen", "127.0.0.1:0", "--out",
                           str(tmp_path), "--duration", "300", "--max-overruns", "0",
                           "--states", ",".join(STATES), "--quiet", "--no-plots",
@@ -206,7 +209,7 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
         m = re.search(r"dashboard on (http://127\.0\.0\.1:\d+/)", p.stdout.readline())
         assert m, p.stderr.read()
         url = m.group(1)
-        ours = _server_children() - before
+        ours = _server_children(p.pid)
         assert len(ours) == 1, ours
 
         def controller():                      # answer every state with a slew command
@@ -249,7 +252,7 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
     assert (tmp_path / "dashboard.png").stat().st_size > 10_000
     # the plotted frames are the datagrams' frames: same time, same values (display units)
     matched = 0
-    moving = set()
+    moving, slewing = set(), False
     for i, k in enumerate(b["frame"]):
         k = int(k)
         if k not in frames:
@@ -259,15 +262,17 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
         for j, name in enumerate(STATES):
             assert b[name][i] == pytest.approx(st[j] * SHOWN[name], rel=1e-12, abs=1e-300), \
                 (k, name)
-        moving.add(round(b["crane.slew.rate"][i], 9))
+        moving.add(b["crane.payload.swing.y"][i])
+        slewing = slewing or b["crane.slew.rate"][i] == pytest.approx(0.03 * DEG, rel=1e-3)
         matched += 1
     assert matched >= 50, matched
-    assert len(moving) > 10, "the slew rate never moved: the commands did not act"
+    # the commands acted: the slew rate reached the command, the payload swings
+    assert slewing and len(moving) > 10, (slewing, len(moving))
     # the dashboard's server process ended with the bench
     end = time.monotonic() + 20
-    while _server_children() & ours and time.monotonic() < end:
+    while any(Path(f"/proc/{c}").exists() for c in ours) and time.monotonic() < end:
         time.sleep(0.2)
-    assert not _server_children() & ours
+    assert not any(Path(f"/proc/{c}").exists() for c in ours)
 
 
 def test_browser_view_of_a_finished_run_shows_its_csv(ssp, tmp_path, browser):

@@ -133,7 +133,8 @@ def test_the_readme_links_resolve_and_its_parts_exist():
     parts = re.findall(r"^\| `([^`]+)` \|", text, re.M)
     for p in ("crane_cosim/engine/", "crane_cosim/app/", "crane_cosim/cli/",
               "crane_cosim/faults/", "crane_cosim/ensemble/", "crane_cosim/hil/",
-              "crane_cosim/calibrate/", "crane_cosim/build/", "ssp/", "crane_fmu/",
+              "crane_cosim/calibrate/", "crane_cosim/dashboard/", "crane_cosim/build/", "ssp/",
+              "crane_fmu/",
               "wind_fmu/", "crane_drives/", "crane_cosim_fmi/", "bench/", "tests/", "docs/",
               "examples/"):
         assert p in parts, p

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -86,6 +87,8 @@ def _cmd_view(a) -> int:
     csv = Path(a.csv)
     if not csv.is_file():
         raise UsageError(f"view {csv}: no such file")
+    if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):
+        raise UsageError(f"--duration {a.duration!r} must be a finite number > 0")
     cfg = dashboard_config(a)
     data = read_csv(csv)
     if "time" not in data:
@@ -106,13 +109,12 @@ def _cmd_view(a) -> int:
     with Interrupts() as intr:
         server.start()
         print(f"view: {csv} on {server.url} (Ctrl-C ends)", flush=True)
-        try:
-            while intr.signal is None and (a.duration is None or a.duration > 0):
-                import time
+        import time
 
+        end = time.monotonic() + (a.duration if a.duration is not None else math.inf)
+        try:
+            while intr.signal is None and time.monotonic() < end:
                 time.sleep(0.2)
-                if a.duration is not None:
-                    a.duration -= 0.2
         finally:
             server.stop()
     return 0
@@ -120,7 +122,7 @@ def _cmd_view(a) -> int:
 
 def add_parsers(sub) -> None:
     v = sub.add_parser("view", help="show a results CSV on the browser dashboard",
-                       description="Serve the dashboard's page (the plots of crane-cosim hil "
+                       description="Serve the dashboard's page (the plots of crane-cosim hil\n"
                                    "--dashboard) of a finished run's CSV until Ctrl-C.")
     v.add_argument("csv", help="a results CSV of crane-cosim run or hil")
     v.add_argument("--ssp", help="SSP whose FMUs declare the units shown (default: the "
