@@ -277,7 +277,7 @@ def test_browser_sees_the_bench_frames_as_the_datagrams_carry_them(ssp, tmp_path
 
 def test_browser_view_of_a_finished_run_shows_its_csv(ssp, tmp_path, browser):
     pytest.importorskip("bokeh")
-    r = subprocess.run([*EXE, "run", "--ssp", ssp, "--stop", "3", "--out", str(tmp_path),
+    r = subprocess.run([*EXE, "run", "--ssp", ssp, "--stop", "12", "--out", str(tmp_path),
                         "--no-plots", "--no-progress"], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
@@ -306,7 +306,7 @@ def test_browser_view_of_a_finished_run_shows_its_csv(ssp, tmp_path, browser):
                                rtol=1e-12)
     np.testing.assert_allclose(got["crane.slew.rate.cmd"],
                                data["crane.slew.rate.cmd"] * DEG, rtol=1e-12, atol=1e-300)
-    assert max(got["crane.slew.rate.cmd"]) > 1.0           # the paper's slew signal, deg/s
+    assert max(got["crane.slew.rate.cmd"]) > 1.0     # the paper's slew signal from 10 s, deg/s
 
 
 def test_ci_installs_the_browser():

@@ -122,8 +122,8 @@ def _cmd_view(a) -> int:
 
 def add_parsers(sub) -> None:
     v = sub.add_parser("view", help="show a results CSV on the browser dashboard",
-                       description="Serve the dashboard's page (the plots of crane-cosim hil\n"
-                                   "--dashboard) of a finished run's CSV until Ctrl-C.")
+                       description="Serve the browser dashboard's page of a finished run's CSV\n"
+                                   "(the plots of a live bench or run) until Ctrl-C.")
     v.add_argument("csv", help="a results CSV of crane-cosim run or hil")
     v.add_argument("--ssp", help="SSP whose FMUs declare the units shown (default: the "
                                  "project's)")
