@@ -14,6 +14,7 @@ from ._common import (
     holds_scenario,
     parse_value,
 )
+from .view import add_dashboard_options, dashboard_config, live_run_dashboard
 
 
 def _cmd_run(a) -> int:
@@ -54,14 +55,28 @@ def _cmd_run(a) -> int:
     spec = RunSpec(scenario=scenario, ssp=a.ssp, parameter_set=a.parameter_set,
                    stop_time=a.stop, step=a.step, output_interval=a.output_interval,
                    overrides=dict(overrides), drives=dict(drives), seed=a.seed)
+    live, observers = None, []
+    cfg = dashboard_config(a)                     # decided before anything binds
+    if cfg is not None:
+        live, feed = live_run_dashboard(cfg, a.ssp, scenario, a.step, a.output_interval,
+                                        a.stop)
+        observers.append(feed)
     with Interrupts() as intr, _set_errors(overrides):
-        res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
-                  step=a.step, output_interval=a.output_interval, out_dir=out, name=a.name,
-                  record=record, keep=COLUMNS + [HOOK], overrides=overrides, drives=drives,
-                  seed=a.seed, plots=plots,
-                  progress=None if not a.no_progress else False, hooks=[intr.hook],
-                  manipulators=manipulators, extra_columns=extra, checkpoint=checkpoint,
-                  resume=resume, peaks=PEAKS if scenario is not None else ())
+        if live is not None:
+            live.start()
+            print(f"crane-cosim: dashboard on {live.url}", file=sys.stderr, flush=True)
+        try:
+            res = run(scenario, ssp=a.ssp, parameter_set=a.parameter_set, stop_time=a.stop,
+                      step=a.step, output_interval=a.output_interval, out_dir=out,
+                      name=a.name, record=record, keep=COLUMNS + [HOOK],
+                      overrides=overrides, drives=drives, seed=a.seed, plots=plots,
+                      progress=None if not a.no_progress else False, hooks=[intr.hook],
+                      manipulators=manipulators, extra_columns=extra,
+                      checkpoint=checkpoint, resume=resume,
+                      peaks=PEAKS if scenario is not None else (), observers=observers)
+        finally:
+            if live is not None:
+                live.stop()
         return _report(a, res, intr, out, scenario, resume, checkpoint, spec)
 
 
@@ -371,6 +386,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--resume", metavar="FILE",
                    help="continue from the checkpoint FILE (same scenario and options) to "
                         "--stop")
+    add_dashboard_options(r, insecure=True)
     r.set_defaults(func=_cmd_run)
     li = sub.add_parser("list", help="list scenarios, parameter sets or variables")
     li.add_argument("what", nargs="?", choices=["scenarios", "parameter-sets", "variables"],
