@@ -31,7 +31,7 @@ GROUPS = (run, view, build, ssp, hil, ensemble, calibrate)
 
 DESCRIPTION = """\
 Rigid-flexible boom-hoisting dynamics of a lattice-boom crawler crane and a turbulent
-wind model, as FMI 2.0 co-simulation FMUs: run the paper's cases, sweep, calibrate, and
+wind model, as FMI 2.0 and 3.0 co-simulation FMUs: run the paper's cases, sweep, calibrate, and
 drive a real-time HIL bench."""
 EPILOG = """\
 The main job:   crane-cosim run            (paper-slew-50t; CSV, plots and the summary
