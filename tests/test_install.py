@@ -160,8 +160,10 @@ def test_crane_cosim_build_from_the_wheel_reuses_the_shipped_build(installed, tm
                            env=env, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         assert "nothing built" in r.stdout, r.stdout
+    # the artefacts, and the build-key that names the inputs they were built from
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "Crane.fmu", "CraneWind.fmu", "CraneWind.ssp", "CraneWindOne.ssp", "Wind.fmu"]
+        "Crane.fmu", "CraneWind.fmu", "CraneWind.ssp", "CraneWindOne.ssp", "Wind.fmu",
+        "build-key"]
     assert not (tmp_path / "cache").exists()
 
 

@@ -78,6 +78,10 @@ class Interrupts:
     def __exit__(self, *exc):
         import signal
 
+        if self.signal is not None:
+            # a stop is under way: signals stay counted until the process has exited, so a
+            # second one while the results are closed and the command returns cannot kill it
+            return
         for sig, old in self._old.items():
             signal.signal(sig, old)
 
