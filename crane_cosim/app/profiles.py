@@ -34,7 +34,8 @@ from typing import Callable
 from crane_drives import PiecewiseLinearRate, SmoothRate
 
 __all__ = ["RateProfile", "paper_slew_signal", "constant", "csv_profile", "parse_profile",
-           "is_profile_word", "PAPER_SIGNALS"]
+           "is_profile_word", "PAPER_SIGNALS", "PAPER_PLATEAUS", "paper_slew_ramps",
+           "parse_paper_word", "paper_word", "paper_ramp_table"]
 
 RateProfile = Callable[[float], float]
 
@@ -114,8 +115,9 @@ def csv_profile(path: str | Path, column: str | None = None) -> RateProfile:
 
 def is_profile_word(text: str) -> bool:
     """Whether ``text`` is a profile word that needs no file: a finite number, ``paper1`` or
-    ``paper2`` (what a spec, checked before any run, may name)."""
-    if text.strip().lower() in ("paper1", "paper2"):
+    ``paper2`` (what a spec, checked before any run, may name), or a paper signal with its
+    ramps (``paper1:accel=2,decel=10``, :func:`parse_paper_word`)."""
+    if text.strip().lower() in ("paper1", "paper2") or _paper_word_ok(text):
         return True
     try:
         return math.isfinite(float(text))
@@ -129,6 +131,8 @@ def parse_profile(text: str) -> RateProfile:
     t = text.strip()
     if t.lower() in ("paper1", "paper2"):
         return paper_slew_signal(int(t[-1]))
+    if _is_paper_with_ramps(t):
+        return paper_slew_ramps(*parse_paper_word(t))
     try:
         value = float(t)
     except ValueError:
@@ -140,3 +144,97 @@ def parse_profile(text: str) -> RateProfile:
         raise ValueError(f"profile {text!r} is neither a number, paper1/paper2, nor an "
                          "existing CSV file")
     return csv_profile(path, col or None)
+
+
+# -- the paper's signals with chosen ramps (issue 26) ---------------------------------------
+#: signal number -> (plateau start, plateau end) in s: where the paper's figures put the flat
+#: part of the rate (signal 1: 1.8 deg/s from 10 to 75 s; signal 2: 3 deg/s from 110 to 180 s)
+PAPER_PLATEAUS = {1: (10.0, 75.0), 2: (110.0, 180.0)}
+
+
+def paper_slew_ramps(number: int, accel: float, decel: float) -> RateProfile:
+    """The paper's slew signal ``number`` with an acceleration ramp of ``accel`` s and a
+    deceleration ramp of ``decel`` s placed against the figure's plateau
+    (:data:`PAPER_PLATEAUS`): the acceleration **ends** at the plateau's start, the
+    deceleration **starts** at its end, so the flat part is exactly where the figure puts it
+    whatever the ramps. Its label is its word, ``paper1:accel=2,decel=10``."""
+    if number not in PAPER_SIGNALS:
+        raise ValueError(f"unknown paper slew signal {number!r}; valid: {sorted(PAPER_SIGNALS)}")
+    for what, d in (("accel", accel), ("decel", decel)):
+        if not (isinstance(d, (int, float)) and math.isfinite(d) and 0 < d <= 60):
+            raise ValueError(f"paper{number}: {what} ramp must be a duration in (0, 60] s, "
+                             f"got {d!r}")
+    w = PAPER_SIGNALS[number][0]
+    t_on, t_off = PAPER_PLATEAUS[number]
+    if t_on - accel < 0:
+        raise ValueError(f"paper{number}: accel={accel:g} s would start before t = 0 (the "
+                         f"plateau starts at {t_on:g} s)")
+    return _Rate(SmoothRate(ramps=[(t_on - accel, float(accel), w), (t_off, float(decel), -w)]),
+                 paper_word(number, accel, decel))
+
+
+def paper_word(number: int, accel: float, decel: float) -> str:
+    """The profile word of :func:`paper_slew_ramps` (durations written with ``repr``, so the
+    word reproduces the profile bitwise)."""
+    return f"paper{number}:accel={float(accel)!r},decel={float(decel)!r}"
+
+
+def _is_paper_with_ramps(text: str) -> bool:
+    head = text.strip().lower().partition(":")[0]
+    return head in ("paper1", "paper2") and ":" in text
+
+
+def parse_paper_word(text: str) -> tuple[int, float, float]:
+    """``paper1:accel=2,decel=10`` -> ``(1, 2.0, 10.0)``; a key left out keeps the signal's
+    default ramp (:data:`PAPER_SIGNALS`). ``ValueError`` naming the word otherwise."""
+    t = text.strip()
+    head, _, rest = t.partition(":")
+    number = int(head[-1])
+    _, _, d1, _, d2 = PAPER_SIGNALS[number]
+    vals = {"accel": d1, "decel": d2}
+    for item in rest.split(","):
+        k, eq, v = item.partition("=")
+        k = k.strip().lower()
+        if not eq or k not in vals:
+            raise ValueError(f"profile {text!r}: expected paper{number}:accel=S,decel=S "
+                             f"(ramp durations in s), got {item.strip()!r}")
+        try:
+            vals[k] = float(v)
+        except ValueError:
+            raise ValueError(f"profile {text!r}: {k} must be a number (s), got {v.strip()!r}") \
+                from None
+    for k, v in vals.items():
+        if not (math.isfinite(v) and 0 < v <= 60):
+            raise ValueError(f"profile {text!r}: {k} must be a duration in (0, 60] s, got {v!r}")
+    if PAPER_PLATEAUS[number][0] - vals["accel"] < 0:
+        raise ValueError(f"profile {text!r}: accel would start before t = 0")
+    return number, vals["accel"], vals["decel"]
+
+
+def _paper_word_ok(text: str) -> bool:
+    if not _is_paper_with_ramps(text):
+        return False
+    try:
+        parse_paper_word(text)
+    except ValueError:
+        return False
+    return True
+
+
+def paper_ramp_table(number: int, accel: float, decel: float) -> dict:
+    """The shape of :func:`paper_slew_ramps`: ramp spans (s) and the acceleration extremes
+    (deg/s^2, ``2 dv / T`` of a sinusoidal ramp) with their times, for the report's
+    comparison with the figure's description."""
+    w = math.degrees(PAPER_SIGNALS[number][0])
+    t_on, t_off = PAPER_PLATEAUS[number]
+    return {"accel_span": (t_on - accel, t_on), "decel_span": (t_off, t_off + decel),
+            "accel_peak": 2 * w / accel, "accel_peak_time": t_on - accel / 2,
+            "decel_peak": 2 * w / decel, "decel_peak_time": t_off + decel / 2}
+
+
+#: the acceleration extremes the paper's figures of the two signals describe (value, time s);
+#: the paper gives no unit. Read as deg/s^2 of a sinusoidal ramp (peak 2 dv / T), they would
+#: mean an acceleration ramp of ~2 s and a deceleration ramp of ~24 s for both signals, which
+#: the figures' plateaus (to 75 s and 180 s) and extreme times (70 s, 170 s) contradict.
+PAPER_FIGURE_ACCEL = {1: {"accel": (1.7, 10.0), "decel": (0.15, 70.0)},
+                      2: {"accel": (3.25, 105.0), "decel": (0.25, 170.0)}}

@@ -234,12 +234,50 @@ def plan_run(spec: RunSpec) -> RunPlan:
         # name and against the FMUs' declared min/max, before any FMU is instantiated
         check_ranges(system, pset, over)
         parameters = system.resolve_parameters(pset, None, over)
-        profiles = _profiles(system, sc, spec.drives)
+        profiles = _profiles(system, set_profile_scenario(system, pset, sc), spec.drives)
     except BaseException:
         system.close()
         raise
     return RunPlan(spec, sc, ssp_path, system, pset, parameters, profiles, stop, n_steps,
                    every)
+
+
+def set_profiles(system: System, pset: str | None) -> dict[str, str]:
+    """The profile words a parameter set carries (issue 26): ``resources/<set>.profiles.toml``
+    beside the set's ``.ssv`` files, ``paper1 = "paper1:accel=2.1,decel=9.5"``: the paper
+    signal a scenario drives, replaced by that word when the run uses the set. ``{}`` when the
+    set has none; ``ValueError`` naming the file for a malformed one."""
+    import tomllib
+
+    from .profiles import is_profile_word
+
+    if not pset:
+        return {}
+    f = Path(system.root) / "resources" / f"{pset}.profiles.toml"
+    if not f.is_file():
+        return {}
+    try:
+        data = tomllib.loads(f.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise ValueError(f"{f.name}: not a readable TOML file ({e})") from None
+    for k, v in data.items():
+        if k not in ("paper1", "paper2") or not (isinstance(v, str) and is_profile_word(v)
+                                                 and v.strip().lower().startswith(k)):
+            raise ValueError(f"{f.name}: {k} = {v!r}: expected paper1/paper2 = a word of that "
+                             "signal, e.g. paper1 = \"paper1:accel=2,decel=10\"")
+    return dict(data)
+
+
+def set_profile_scenario(system: System, pset: str | None, sc: Scenario | None):
+    """``sc`` with the paper-signal drives replaced by the words the parameter set carries
+    (:func:`set_profiles`); drives given to the run explicitly are not touched."""
+    words = set_profiles(system, pset)
+    if sc is None or not words:
+        return sc
+    from dataclasses import replace
+
+    drives = {k: words.get(str(v).strip().lower(), v) for k, v in sc.drives.items()}
+    return replace(sc, drives=drives)
 
 
 def _profiles(system: System, sc: Scenario | None, drives: dict | None) -> dict:

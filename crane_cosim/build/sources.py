@@ -35,6 +35,12 @@ def ssp_parameter_files() -> list[Path]:
     """Every parameter file the SSP carries: the paper's sets, then the calibrated ones."""
     return sorted(SSP_SOURCE.glob("*.ssv")) + sorted((SSP_SOURCE / "calibrated").glob("*.ssv"))
 
+
+def ssp_profile_files() -> list[Path]:
+    """The drive profiles the calibrated sets carry (``calibrated/<set>.profiles.toml``,
+    :func:`crane_cosim.app.wiring.set_profiles`), packed beside the sets."""
+    return sorted((SSP_SOURCE / "calibrated").glob("*.profiles.toml"))
+
 #: FMU name -> (package of the slave script, slave script file, bundled packages,
 #: variable-table module)
 FMUS = {
@@ -83,7 +89,7 @@ def input_files() -> list[Path]:
     for pkg in pkgs:
         files += sorted(package_dir(pkg).rglob("*.py"))
     files += sorted(p for p in _HERE.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
-    files += [SSP_SOURCE / "SystemStructure.ssd", *ssp_parameter_files()]
+    files += [SSP_SOURCE / "SystemStructure.ssd", *ssp_parameter_files(), *ssp_profile_files()]
     return files
 
 

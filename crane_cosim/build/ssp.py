@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .sources import SSP_SOURCE, ssp_parameter_files
+from .sources import SSP_SOURCE, ssp_parameter_files, ssp_profile_files
 
 __all__ = ["pack_ssp", "check_ssp", "SSP_NAME"]
 
@@ -31,6 +31,8 @@ def pack_ssp(out: Path, fmus: dict[str, Path]) -> Path:
         z.write(SSP_SOURCE / "SystemStructure.ssd", "SystemStructure.ssd")
         for ssv in ssp_parameter_files():
             z.write(ssv, f"resources/{ssv.name}")
+        for prof in ssp_profile_files():
+            z.write(prof, f"resources/{prof.name}")
         for name, path in fmus.items():
             if name in SSP_FMUS:
                 z.write(path, f"resources/{name}.fmu")

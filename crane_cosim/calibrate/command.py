@@ -46,7 +46,7 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
     try:
         validate_spec(spec, system)
         fmus = fmu_identity(system)
-        n_runs = len({t.run.key() for t in spec.targets})
+        n_runs = len({r.key() for t in spec.targets for r in (t.run, t.baseline) if r})
         log(f"calibrate {spec.name}: {len(spec.parameters)} parameters, {len(spec.targets)} "
             f"targets, {n_runs} runs per evaluation, on "
             + ("this process (serially)" if workers == 0 and scheduler is None else
@@ -59,6 +59,7 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
                 + "; see the report "
                 "for intervals and correlations.")
         files = output.parameter_files(spec, system, fitted, note)
+        files.update(output.profile_files(spec, report.run_profiles(fr), note))
         written = output.write_files(files, out)
         if ssp_out:
             written.append(output.ssp_with_sets(path, system.root, files, Path(ssp_out)))

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..ensemble.pool import Pool
 from ..ensemble.samples import sample_id
-from .spec import Spec, SpecError, Target
+from .spec import Spec, SpecError, Target, profile_parameter, run_drive_word
 
 __all__ = ["Problem", "FitResult", "calibrate", "target_values", "CORRELATION_LIMIT"]
 
@@ -71,6 +71,38 @@ def measured_values(t: Target) -> dict[str, np.ndarray]:
     return {t.signals[0]: np.array([t.value])}
 
 
+def profile_drives(run, values: dict) -> dict:
+    """``{drive input: profile word}`` of ``run`` with the drive-profile parameters among
+    ``values`` (``slew.profile.decel_time`` ...) applied to every drive of ``run`` that is a
+    paper signal they name: ``paper1`` -> ``paper1:accel=A,decel=D``
+    (:func:`crane_cosim.app.profiles.paper_slew_ramps`; a ramp not freed keeps the word's,
+    else the signal's default duration). Empty when no profile parameter applies."""
+    from ..app.profiles import PAPER_SIGNALS, paper_word, parse_paper_word
+    from ..app.scenarios import SCENARIOS
+
+    out = {}
+    for key, v in values.items():
+        pp = profile_parameter(key)
+        if pp is None:
+            continue
+        drive, signal, fld = pp
+        word = out.get(drive) or run_drive_word(run, drive, SCENARIOS)
+        head = (word or "").strip().lower().partition(":")[0]
+        if head not in ("paper1", "paper2") or (signal is not None and signal != head):
+            continue
+        number = int(head[-1])
+        if ":" in word:
+            _, accel, decel = parse_paper_word(word)
+        else:
+            _, _, accel, _, decel = PAPER_SIGNALS[number]
+        if fld == "accel_time":
+            accel = float(v)
+        else:
+            decel = float(v)
+        out[drive] = paper_word(number, accel, decel)
+    return out
+
+
 @dataclass
 class Point:
     """One evaluated parameter vector."""
@@ -98,10 +130,13 @@ class Problem:
         self.runs = {}                                  # key -> RunDef
         self.record = {}                                # key -> signals to record
         for t in spec.targets:
-            k = t.run.key()
-            self.runs.setdefault(k, t.run)
-            rec = self.record.setdefault(k, [])
-            rec.extend(s for s in t.signals if s not in rec)
+            for run in (t.run, t.baseline):
+                if run is None:
+                    continue
+                k = run.key()
+                self.runs.setdefault(k, run)
+                rec = self.record.setdefault(k, [])
+                rec.extend(s for s in t.signals if s not in rec)
         self.n_runs = 0
         self.n_points = 0
         self.wall_runs = 0.0
@@ -144,11 +179,13 @@ class Problem:
 
         pset = run.parameter_set or SCENARIOS[run.scenario].parameter_set
         params = {c: dict(v) for c, v in self.system.parameters(pset).items()}
-        over = {**run.overrides, **values}
+        fmu_values = {k: v for k, v in values.items() if not profile_parameter(k)}
+        over = {**run.overrides, **fmu_values}
         for k, v in over.items():
             comp, _, var = k.partition(".")
             params.setdefault(comp, {})[var] = v
-        drives = dict(run.drives)
+        run_drives = {**run.drives, **profile_drives(run, values)}
+        drives = dict(run_drives)
         if run.scenario:
             sc = SCENARIOS[run.scenario]
             drives = {**{f"{sc.driven}.{k}": str(v) for k, v in sc.drives.items()}, **drives}
@@ -157,7 +194,7 @@ class Problem:
                         run.stop, run.step, self.fmus)
         return {"id": sid, "values": dict(values), "seed": None, "overrides": over,
                 "scenario": run.scenario, "parameter_set": run.parameter_set,
-                "drives": dict(run.drives), "stop": run.stop, "step": run.step,
+                "drives": run_drives, "stop": run.stop, "step": run.step,
                 "record": list(self.record[key]),
                 "output_interval": self.spec.output_interval}
 
@@ -185,10 +222,14 @@ class Problem:
             model, res = {}, []
             for t in self.spec.targets:
                 k = t.run.key()
-                if signals[k] is None:
+                kb = t.baseline.key() if t.baseline is not None else None
+                if signals[k] is None or (kb is not None and signals[kb] is None):
                     mv = {s: np.full(len(measured_values(t)[s]), math.nan) for s in t.signals}
                 else:
                     mv = target_values(t, signals[k])
+                    if kb is not None:
+                        mb = target_values(t, signals[kb])
+                        mv = {s: mv[s] - mb[s] for s in t.signals}
                 model[t.name] = mv
                 meas = measured_values(t)
                 for s in t.signals:
@@ -242,7 +283,8 @@ def calibrate(spec: Spec, system, fmus: dict, pool: Pool, *, stop=None, log=None
     start = prob.points([z0])[0]
     for k, reason in start.refused.items():
         if reason:
-            t = next(t for t in spec.targets if t.run.key() == k)
+            t = next(t for t in spec.targets if t.run.key() == k
+                     or (t.baseline is not None and t.baseline.key() == k))
             raise SpecError(f"{spec.where()}: [targets.{t.name}]: its run is refused by the "
                             f"model at the start parameters: {' '.join(reason.split())}")
     m = len(start.residuals)

@@ -9,6 +9,11 @@
 * :func:`ssp_with_sets`: a copy of the SSP (zip) with those files added under
   ``resources/`` (replacing files of the same name), so the sets travel with the system.
 
+* ``<set>.profiles.toml`` beside each set's ``.ssv`` when the fit freed drive-profile
+  parameters (:func:`profile_files`): the paper signals with the fitted ramps, which a run
+  with that set drives instead of the scenario's bare ``paper1``/``paper2``
+  (:func:`crane_cosim.app.wiring.set_profiles`).
+
 Values are written with ``repr`` (shortest round-trip, :mod:`crane_cosim.engine.ssv`) so a
 set reproduces the fit bitwise; every file is written atomically
 (:func:`crane_cosim.engine.files.atomic_write`).
@@ -22,7 +27,7 @@ from pathlib import Path
 from ..engine.files import atomic_write, rewrite_zip, zip_bytes
 from ..engine.ssv import parameter_set_text
 
-__all__ = ["parameter_files", "write_files", "ssp_with_sets"]
+__all__ = ["parameter_files", "write_files", "ssp_with_sets", "profile_files"]
 
 
 def parameter_files(spec, system, fitted: dict, note: str) -> dict[str, str]:
@@ -61,3 +66,20 @@ def ssp_with_sets(ssp: Path, root: Path, files: dict[str, str], dest: Path) -> P
     add = {f"resources/{n}": t.encode() for n, t in files.items()}
     dest.parent.mkdir(parents=True, exist_ok=True)
     return rewrite_zip(io.BytesIO(zip_bytes(ssp, root)), add=add, dest=dest)
+
+
+def profile_files(spec, profiles: dict, note: str) -> dict[str, str]:
+    """``{"<set>.profiles.toml": text}`` for the fitted-only set and every ``[output] sets``
+    entry: ``paper1 = "paper1:accel=...,decel=..."`` per paper signal the fit's runs drove with
+    freed ramps (``profiles``: :func:`crane_cosim.calibrate.report.run_profiles`). Empty when
+    no profile parameter was fitted."""
+    if not profiles:
+        return {}
+    body = "".join(f'{sig} = "{p["fitted"]}"\n' for sig, p in sorted(profiles.items()))
+    files = {}
+    for name in [spec.name, *spec.sets]:
+        files[f"{name}.profiles.toml"] = (
+            f"# the drive profiles of the parameter set {name}, fitted by crane-cosim calibrate "
+            f"({spec.name}).\n# A run with this set drives these words instead of the "
+            f"scenario's bare paper signal (docs/calibration.md).\n# {note}\n" + body)
+    return files

@@ -10,7 +10,8 @@ import numpy as np
 
 from .fit import CORRELATION_LIMIT, FitResult, measured_values
 
-__all__ = ["target_rows", "markdown", "figure", "as_json", "console"]
+__all__ = ["target_rows", "markdown", "figure", "as_json", "console", "run_profiles",
+           "profile_section"]
 
 
 def _g(v, digits=6) -> str:
@@ -59,7 +60,7 @@ def as_json(fr: FitResult, extra: dict | None = None) -> dict:
         "dof": fr.dof, "s2": fr.s2, "status": fr.status, "message": fr.message,
         "converged": fr.converged, "warnings": fr.warnings, "points": fr.n_points,
         "jacobians": fr.n_jacobians, "runs": fr.n_runs, "runs_per_point": fr.runs_per_point,
-        "wall_s": fr.wall_s, **(extra or {})}
+        "wall_s": fr.wall_s, "profiles": run_profiles(fr), **(extra or {})}
 
 
 def _interval(iv) -> str:
@@ -90,6 +91,7 @@ def markdown(fr: FitResult, *, title: str | None = None, figure_name: str | None
     out += ["", f"Residual variance s^2 = {_g(fr.s2, 4)} with {fr.dof} degrees of freedom "
             "(intervals: z +- t(0.975, dof) sigma_z, cov_z = s^2 (J^T J)^-1, mapped back to "
             "the parameters).", ""]
+    out += profile_section(fr)
     if fr.correlation is not None and len(fr.names) > 1:
         out += ["## Correlation of the fitted parameters", "",
                 "| | " + " | ".join(f"`{n.split('.', 1)[1]}`" for n in fr.names) + " |",
@@ -231,3 +233,61 @@ def _clean(o):
 def write_json(fr: FitResult, path: Path, extra: dict | None = None) -> Path:
     path.write_text(json.dumps(_clean(as_json(fr, extra)), indent=1, allow_nan=False) + "\n")
     return path
+
+
+# -- the drive profiles (issue 26) -------------------------------------------------------------
+def run_profiles(fr: FitResult) -> dict:
+    """``{paper signal: {"start": word, "fitted": word}}`` of the paper signals the fit's runs
+    drive with freed ramps (empty when no profile parameter is fitted)."""
+    from ..app.scenarios import SCENARIOS
+    from .fit import profile_drives
+    from .spec import profile_parameter, run_drive_word
+
+    drives = {pp[0] for pp in map(profile_parameter, fr.names) if pp}
+    out: dict = {}
+    start = dict(zip(fr.names, [p.start for p in fr.spec.parameters]))
+    best = dict(zip(fr.names, fr.values))
+    for t in fr.spec.targets:
+        for run in (t.run, t.baseline):
+            if run is None:
+                continue
+            for d in drives:
+                w0 = profile_drives(run, start).get(d)
+                w1 = profile_drives(run, best).get(d)
+                if w0 and w1:
+                    sig = w0.partition(":")[0]
+                    out.setdefault(sig, {"drive": d, "start": w0, "fitted": w1})
+                elif run_drive_word(run, d, SCENARIOS) is None:
+                    continue
+    return out
+
+
+def profile_section(fr: FitResult) -> list[str]:
+    """The profile's shape before and after beside the figure's description."""
+    from ..app.profiles import PAPER_FIGURE_ACCEL, paper_ramp_table, parse_paper_word
+
+    profs = run_profiles(fr)
+    if not profs:
+        return []
+    out = ["## Drive profiles: shape before and after, beside the paper's figures", "",
+           "Ramps placed against the figure's plateau (the acceleration ends where the flat "
+           "part starts, the deceleration starts where it ends); acceleration extreme of a "
+           "sinusoidal ramp = 2 dv / T (deg/s^2), at the ramp's middle. The figures' "
+           "extremes are given without a unit.", "",
+           "| signal | | accel ramp [s] | accel extreme | at [s] | decel ramp [s] | "
+           "decel extreme | at [s] | word |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for sig, p in sorted(profs.items()):
+        n = int(sig[-1])
+        for label in ("start", "fitted"):
+            _, a, d = parse_paper_word(p[label])
+            s = paper_ramp_table(n, a, d)
+            out.append(f"| {sig} | {label} | {s['accel_span'][0]:.3g}-{s['accel_span'][1]:.3g} "
+                       f"({a:.3g}) | {s['accel_peak']:.3g} | {s['accel_peak_time']:.3g} | "
+                       f"{s['decel_span'][0]:.3g}-{s['decel_span'][1]:.4g} ({d:.3g}) | "
+                       f"{s['decel_peak']:.3g} | {s['decel_peak_time']:.4g} | `{p[label]}` |")
+        f = PAPER_FIGURE_ACCEL[n]
+        out.append(f"| {sig} | paper's figure | | {f['accel'][0]:g} | {f['accel'][1]:g} | | "
+                   f"{f['decel'][0]:g} | {f['decel'][1]:g} | |")
+    out.append("")
+    return out

@@ -12,6 +12,11 @@
     bounds = [1.0e4, 1.0e8]
     log = true                            # optional: fit log(value) (bounds > 0)
 
+    [parameters."slew.profile.decel_time"]        # a drive-profile parameter (issue 26):
+    start = 5.0                           # <drive>.profile[.paper1|.paper2].accel_time or
+    bounds = [0.5, 30.0]                  # .decel_time, s: the ramps of every run whose
+                                          # drive is that paper signal (no signal: either)
+
     [targets.swing]                       # a time series: a CSV of measured signals
     scenario = "paper-slew-50t"           # or parameter_set = "..." with drives
     stop = 40.0                           # s, optional (default: the scenario's)
@@ -34,6 +39,9 @@
     unit = "deg"
     window = [0.0, 150.0]                 # optional; value_at takes time = ... instead
     weight = 1.0                          # optional; 0: reported, not fitted
+    baseline = "paper-slew-10t"           # optional (features): the value is the feature of
+                                          # this run minus the same feature of the same run
+                                          # with this scenario instead (wind increments)
 
     [fit]                                 # optional
     rel_step = 0.01                       # relative finite-difference step
@@ -69,7 +77,7 @@ from ..engine.files import SpecError, read_spec_table
 from ..ensemble.spec import DRIVE_KEYS, parameter_type, parameter_types
 
 __all__ = ["Spec", "Parameter", "Target", "RunDef", "SpecError", "parse_spec",
-           "validate_spec", "UNITS", "FEATURES"]
+           "validate_spec", "UNITS", "FEATURES", "profile_parameter", "PROFILE_FIELDS"]
 
 #: unit a target may be given in -> (the SI unit of the FMU variable, factor to SI)
 UNITS = {
@@ -85,7 +93,8 @@ _TOP = {"name", "ssp", "step", "output_interval", "parameters", "targets", "fit"
 _PARAM_KEYS = {"start", "bounds", "log"}
 _RUN_KEYS = {"scenario", "parameter_set", "stop", "set", "drives"}
 _SERIES_KEYS = _RUN_KEYS | {"csv", "time_column", "signals", "unit", "window", "weight"}
-_FEATURE_KEYS = _RUN_KEYS | {"feature", "signal", "value", "unit", "window", "time", "weight"}
+_FEATURE_KEYS = _RUN_KEYS | {"feature", "signal", "value", "unit", "window", "time", "weight",
+                              "baseline"}
 _FIT_KEYS = {"rel_step": 0.01, "max_evaluations": 40, "ftol": 1e-4, "xtol": 1e-4,
              "gtol": 1e-8}
 
@@ -129,6 +138,7 @@ class Target:
     time_column: str = "time"
     columns: dict[str, str] = field(default_factory=dict)     # signal -> CSV column
     data: dict = field(default_factory=dict)   # after validation: "time" and signal -> array
+    baseline: RunDef | None = None  # a feature minus the same feature of this run
 
     def factor(self, signal: str) -> float:
         return UNITS[self.unit[signal]][1]
@@ -373,8 +383,11 @@ def _parse_target(spec: Spec, tname: str, t, err) -> Target:
         tm = float(tm)
     elif tm is not None:
         raise err(f"{label} time", f"only value_at takes a time; {feat} takes a window")
-    return Target(tname, feat, run, [sig], {sig: t["unit"]}, {sig: float(w)}, window=window,
-                  time=tm, value=float(val))
+    target = Target(tname, feat, run, [sig], {sig: t["unit"]}, {sig: float(w)}, window=window,
+                    time=tm, value=float(val))
+    if "baseline" in t:
+        target.baseline = _baseline_run(run, t["baseline"], lambda m: err(f"{label} baseline", m))
+    return target
 
 
 def validate_spec(spec: Spec, system) -> None:
@@ -403,7 +416,10 @@ def validate_spec(spec: Spec, system) -> None:
     def check_param(label, key):
         return parameter_type(types, key, label, err)
 
+    _validate_profile_parameters(spec, err)
     for p in spec.parameters:
+        if profile_parameter(p.key):
+            continue
         typ = check_param(f'[parameters."{p.key}"]', p.key)
         if typ != "Real":
             raise err(f'[parameters."{p.key}"]', f"{p.key} is a parameter of type {typ}: only "
@@ -423,6 +439,16 @@ def validate_spec(spec: Spec, system) -> None:
             raise err(f"{label} {'parameter_set' if r.parameter_set else 'scenario'}",
                       f"the SSP has no parameter set {pset!r}; valid: "
                       f"{sorted(system.parameter_sets)}")
+        if t.baseline is not None:
+            b = t.baseline
+            if b.scenario not in SCENARIOS:
+                raise err(f"{label} baseline", f"unknown scenario {b.scenario!r}; valid: "
+                          f"{sorted(SCENARIOS)}")
+            if SCENARIOS[b.scenario].parameter_set not in system.parameter_sets:
+                raise err(f"{label} baseline", f"the SSP has no parameter set "
+                          f"{SCENARIOS[b.scenario].parameter_set!r}")
+            if b.stop is None:
+                b.stop = SCENARIOS[b.scenario].stop_time
         if r.stop is None:
             r.stop = SCENARIOS[r.scenario].stop_time if r.scenario else (
                 system.stop_time - system.start_time if system.stop_time else None)
@@ -506,3 +532,80 @@ def _read_series(t: Target, stop: float, err) -> dict:
     for s, c in t.columns.items():
         out[s] = np.asarray(cols[c])[keep]
     return out
+
+
+# -- drive-profile parameters (issue 26) ------------------------------------------------------
+#: the fields of a paper signal a spec may free: the ramp durations (s), placed against the
+#: figure's plateau (:func:`crane_cosim.app.profiles.paper_slew_ramps`)
+PROFILE_FIELDS = {"accel_time": "accel", "decel_time": "decel"}
+
+
+def profile_parameter(key: str):
+    """``(drive input, signal or None, field)`` of a drive-profile parameter key
+    ``<drive>.profile[.paper1|.paper2].<accel_time|decel_time>``, None for an FMU parameter."""
+    parts = key.split(".")
+    if len(parts) not in (3, 4) or parts[1] != "profile" or parts[0] not in DRIVE_KEYS:
+        return None
+    if parts[-1] not in PROFILE_FIELDS:
+        return None
+    signal = parts[2] if len(parts) == 4 else None
+    if signal is not None and signal not in ("paper1", "paper2"):
+        return None
+    return DRIVE_KEYS[parts[0]], signal, parts[-1]
+
+
+def _validate_profile_parameters(spec: Spec, err) -> None:
+    """A profile parameter's bounds are durations inside (0, 60] s, and some run's drive is
+    the paper signal it names (else no target could see it)."""
+    from ..app.scenarios import SCENARIOS
+
+    for p in spec.parameters:
+        pp = profile_parameter(p.key)
+        if pp is None:
+            if p.key.split(".")[1:2] == ["profile"]:
+                raise err(f'[parameters."{p.key}"]', "a drive-profile parameter is "
+                          "<slew|luff|hoist>.profile[.paper1|.paper2].<accel_time|decel_time>")
+            continue
+        if p.log is False and not (0 < p.low and p.high <= 60):
+            raise err(f'[parameters."{p.key}"] bounds', f"a ramp duration needs bounds inside "
+                      f"(0, 60] s, got {[p.low, p.high]}")
+        if p.log and p.high > 60:
+            raise err(f'[parameters."{p.key}"] bounds', "a ramp duration needs bounds inside "
+                      f"(0, 60] s, got {[p.low, p.high]}")
+        drive, signal, _ = pp
+        seen = False
+        for t in spec.targets:
+            for r in (t.run, t.baseline):
+                if r is None:
+                    continue
+                word = run_drive_word(r, drive, SCENARIOS)
+                if word and _paper_signal(word) and (signal is None or
+                                                     _paper_signal(word) == signal):
+                    seen = True
+        if not seen:
+            raise err(f'[parameters."{p.key}"]', f"no target's run drives {drive} with "
+                      f"{signal or 'a paper signal'}: nothing could see this parameter")
+
+
+def run_drive_word(run: RunDef, drive: str, scenarios) -> str | None:
+    """The profile word that drives ``drive`` in ``run``: its own ``drives``, else the
+    scenario's."""
+    if drive in run.drives:
+        return run.drives[drive]
+    if run.scenario and run.scenario in scenarios:
+        sc = scenarios[run.scenario]
+        for k, v in sc.drives.items():
+            if f"{sc.driven}.{k}" == drive:
+                return str(v)
+    return None
+
+
+def _paper_signal(word: str) -> str | None:
+    head = word.strip().lower().partition(":")[0]
+    return head if head in ("paper1", "paper2") else None
+
+
+def _baseline_run(run: RunDef, value, err) -> RunDef:
+    if not (isinstance(value, str) and value.strip()):
+        raise err(f"must be a scenario name (the run to subtract), got {value!r}")
+    return RunDef(value, None, run.stop, run.step, dict(run.overrides), dict(run.drives))
