@@ -44,14 +44,14 @@ def main() -> int:
              f"the SSP, {wall:.0f} s for the whole command on the 2-core development machine, "
              f"load average {load}; `python bench/paper_fit.py` reproduces it). What the fit "
              "frees and why: the spec's header and the docs page [Calibration](calibration.md).")
-    md = md.replace("# Calibration paper-fit", "# Calibration to the paper's four peak swings "
-                    "(paper-fit)\n\n" + intro, 1)
+    md = md.replace("# Calibration paper-fit", "# Calibration to the paper's peak swings, wind "
+                    "increments and sags, with the slew ramps (paper-fit)\n\n" + intro, 1)
     md = md.replace("](report.png)", "](paper-fit.png)")
     (ROOT / "docs" / "paper-fit.md").write_text(md)
     shutil.copy(out / "report.png", ROOT / "docs" / "paper-fit.png")
     print(f"wrote {ROOT / 'docs' / 'paper-fit.md'} and paper-fit.png")
     if "--install" in sys.argv[1:]:
-        for f in sorted(out.glob("paper-fit*.ssv")):
+        for f in sorted(out.glob("paper-fit*.ssv")) + sorted(out.glob("paper-fit*.profiles.toml")):
             shutil.copy(f, ROOT / "ssp" / "calibrated" / f.name)
             print(f"installed {f.name} into ssp/calibrated/")
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .spec import parse_spec, validate_spec
+from .spec import parse_spec, profile_parameter, validate_spec
 
 __all__ = ["run_calibration"]
 
@@ -58,7 +58,10 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
                                           if any(w > 0 for w in t.weight.values()))
                 + "; see the report "
                 "for intervals and correlations.")
-        files = output.parameter_files(spec, system, fitted, note)
+        # the drive-profile parameters are the master's, not FMU parameters: the sets carry
+        # them as <set>.profiles.toml (output.profile_files), not in an .ssv
+        files = output.parameter_files(
+            spec, system, {k: v for k, v in fitted.items() if not profile_parameter(k)}, note)
         files.update(output.profile_files(spec, report.run_profiles(fr), note))
         written = output.write_files(files, out)
         if ssp_out:

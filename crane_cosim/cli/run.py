@@ -188,6 +188,9 @@ PROFILE (--slew, --luff, --hoist): the rate command over time, one of
   a number            a constant rate in the input's unit (rad/s; m/s for --hoist)
   paper1, paper2      the paper's slew signals 1 (1.8 deg/s, 10-75 s) and 2 (3 deg/s,
                       110-180 s), sinusoidal ramps
+  paper1:accel=S,decel=S  a paper signal with chosen ramp durations [s], placed against
+                      the figure's plateau: the acceleration ends at 10 s (110 s), the
+                      deceleration starts at 75 s (180 s); a key left out keeps 2 s / 5 s
   FILE.csv[:COLUMN]   a table with a 'time' column [s] and the rate column (default: the
                       first column that is not 'time'), linear between rows
 Values of --set are in the FMU's unit (SI: rad, m, kg, m/s, ...); `crane-cosim list
