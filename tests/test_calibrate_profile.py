@@ -212,3 +212,24 @@ def test_the_fitted_set_drives_its_profile_through_the_front_door(recovered):
             assert repr(plan.profiles[("crane", "slew.rate.cmd")]) == want
         finally:
             plan.system.close()
+
+
+def test_the_committed_paper_fit_sets_carry_one_fitted_profile():
+    """ssp/calibrated/: every paper-fit set carries the same fitted words (one source: the
+    calibration wrote all of them), each a valid word of its own signal."""
+    from pathlib import Path
+
+    import tomllib
+
+    cal = Path(__file__).resolve().parent.parent / "ssp" / "calibrated"
+    files = sorted(cal.glob("*.profiles.toml"))
+    assert {f.name for f in files} == {f"{s}.profiles.toml" for s in (
+        "paper-fit", "paper-fit-50t", "paper-fit-10t", "paper-fit-wind-10t")}
+    words = [tomllib.loads(f.read_text()) for f in files]
+    assert all(w == words[0] for w in words)
+    assert set(words[0]) == {"paper1", "paper2"}
+    for sig, word in words[0].items():
+        assert is_profile_word(word) and word.startswith(sig + ":")
+        _, accel, decel = parse_paper_word(word)
+        # one accel_time and one decel_time for both signals (docs/paper-fit.toml)
+        assert (accel, decel) == parse_paper_word(words[0]["paper1"])[1:]
