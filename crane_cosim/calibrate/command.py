@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .spec import parse_spec, validate_spec
+from .spec import parse_spec, profile_parameter, validate_spec
 
 __all__ = ["run_calibration"]
 
@@ -46,7 +46,7 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
     try:
         validate_spec(spec, system)
         fmus = fmu_identity(system)
-        n_runs = len({t.run.key() for t in spec.targets})
+        n_runs = len({r.key() for t in spec.targets for r in (t.run, t.baseline) if r})
         log(f"calibrate {spec.name}: {len(spec.parameters)} parameters, {len(spec.targets)} "
             f"targets, {n_runs} runs per evaluation, on "
             + ("this process (serially)" if workers == 0 and scheduler is None else
@@ -58,7 +58,11 @@ def run_calibration(spec_path, *, out=None, ssp=None, ssp_out=None, workers=None
                                           if any(w > 0 for w in t.weight.values()))
                 + "; see the report "
                 "for intervals and correlations.")
-        files = output.parameter_files(spec, system, fitted, note)
+        # the drive-profile parameters are the master's, not FMU parameters: the sets carry
+        # them as <set>.profiles.toml (output.profile_files), not in an .ssv
+        files = output.parameter_files(
+            spec, system, {k: v for k, v in fitted.items() if not profile_parameter(k)}, note)
+        files.update(output.profile_files(spec, report.run_profiles(fr), note))
         written = output.write_files(files, out)
         if ssp_out:
             written.append(output.ssp_with_sets(path, system.root, files, Path(ssp_out)))

@@ -230,6 +230,9 @@ PROFILE (--slew, --luff, --hoist): the rate command over time, one of
                       "0.2 m/s", 12m/min
   paper1, paper2      the paper's slew signals 1 (1.8 deg/s, 10-75 s) and 2 (3 deg/s,
                       110-180 s), sinusoidal ramps
+  paper1:accel=S,decel=S  a paper signal with chosen ramp durations [s], placed against
+                      the figure's plateau: the acceleration ends at 10 s (110 s), the
+                      deceleration starts at 75 s (180 s); a key left out keeps 2 s / 5 s
   FILE.csv[:COLUMN]   a table with a 'time' column [s] and the rate column (default: the
                       first column that is not 'time'), linear between rows; a header
                       cell may name its unit: 'time [min]', 'rate [deg/s]'
