@@ -1,6 +1,7 @@
 """HIL soak (issue 13): two hours of simulated time at --factor 50 with the reference
 controller attached; prints the bench's RSS after the first simulated minute and at the
-end, overruns and whether a garbage collection ran in an overrun frame.
+end, overruns, lateness and compute percentiles, whether a garbage collection ran in an
+overrun frame, and the RSS over the run (ten rows, sampled once a second).
 
     python bench/hil_soak.py [--hours 2] [--factor 50]
 
@@ -49,8 +50,13 @@ def main():
     try:
         warm_at = time.monotonic() + 60 / a.factor + 5
         warm = peak = None
+        start, series = time.monotonic(), []
         while bench.poll() is None:
-            r = rss_kb(bench.pid)
+            try:
+                r = rss_kb(bench.pid)
+            except (OSError, StopIteration):         # the bench exited meanwhile
+                break
+            series.append((time.monotonic() - start, r))
             if time.monotonic() >= warm_at and warm is None:
                 warm = peak = r
             if warm is not None:
@@ -61,6 +67,14 @@ def main():
               f"overruns {st['overruns']}, GC collections {st['gc_collections']} (in an "
               f"overrun frame {st['gc_in_overrun']}); RSS after warm-up {warm} kB, peak "
               f"{peak} kB, growth {(peak - warm) / 1024:.2f} MB")
+        lat, comp = st["lateness"], st["compute"]
+        print(f"lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
+              f"{lat['max_us']:.0f} us; compute p50 {comp['p50_us']:.0f} us, p99 "
+              f"{comp['p99_us']:.0f} us, max {comp['max_us']:.0f} us")
+        print("wall s   simulated s   RSS kB")
+        for i in range(0, len(series), max(1, len(series) // 10)):
+            w, r = series[i]
+            print(f"{w:6.0f}   {w * a.factor:11.0f}   {r}")
     finally:
         for p in (bench, ctl):
             if p.poll() is None:
