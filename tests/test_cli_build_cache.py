@@ -258,17 +258,19 @@ def test_a_use_records_the_last_use(cache, fmus):
     folder's time: the last use ``cache list`` shows."""
     c, b, u, partial = cache
     env = {"CRANE_COSIM_CACHE": str(c)}
+    before = time.time() - 1                          # file times: whole seconds on some fs
     r = run([*EXE, "cache", "--build"], env)          # complete already: nothing built
     assert r.returncode == 0 and r.stdout.strip() == str(b["in_use"] / "CraneWind.ssp")
-    assert b["in_use"].stat().st_mtime == pytest.approx(time.time(), abs=120)
+    assert before <= b["in_use"].stat().st_mtime <= time.time() + 1   # set by this use
     assert b["stale"].stat().st_mtime < time.time() - 39 * DAY
     assert run([*EXE, "list", "parameter-sets", "--ssp", fmus["SSP1"]], env).returncode == 0
     (ssp_unpack,) = [p for p in (c / "unpacked").iterdir()
                      if p.is_dir() and p.name == _digest(fmus["SSP1"])]
     old = time.time() - 10 * DAY
     os.utime(ssp_unpack, (old, old))
+    before = time.time() - 1
     assert run([*EXE, "list", "parameter-sets", "--ssp", fmus["SSP1"]], env).returncode == 0
-    assert ssp_unpack.stat().st_mtime == pytest.approx(time.time(), abs=120)
+    assert before <= ssp_unpack.stat().st_mtime <= time.time() + 1
 
 
 def test_cache_json_keeps_its_keys_and_adds(tmp_path):
